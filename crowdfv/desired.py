@@ -1,0 +1,193 @@
+"""Desired velocity: geodesic distance D to the targets and U = -speed grad D / |grad D|.
+
+D solves the eikonal equation |grad D| = 1 on the walkable cells (floor and
+exits) with the targets as zero set, by second-order fast marching
+(scikit-fmm), with solid cells masked out so that D goes around walls
+and never leaks through them.
+
+Examples
+--------
+>>> import numpy as np
+>>> from crowdfv.grid import Grid
+>>> floor = np.ones((1, 6), bool); floor[0, 5] = False
+>>> ex = ~floor
+>>> g = Grid.from_masks(floor, ex, h=1.0)
+>>> D = geodesic_distance(g, target=ex)
+>>> np.round(D[0, :5], 6)  # distance from the exit cell's face at x = 5
+array([4.5, 3.5, 2.5, 1.5, 0.5])
+>>> ux, uy = face_velocity(g, D, speed=2.0)
+>>> ux[0].tolist()  # x-face velocities: walk right at 2 m/s, nothing through the box edges
+[0.0, 2.0, 2.0, 2.0, 2.0, 2.0, 0.0]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .grid import Grid
+from .scene import Point, Scene, SceneError
+
+__all__ = ["target_mask", "geodesic_distance", "face_velocity", "scene_distance"]
+
+
+def target_mask(scene: Scene, grid: Grid):
+    """Cells of the targets (``desired.targets``, default the exits) and the point targets."""
+    walk = grid.floor | grid.exit
+    targets = scene.desired.targets
+    if not targets:
+        return grid.exit.copy(), ()
+    mask = np.zeros(grid.shape, dtype=bool)
+    points = []
+    for k, t in enumerate(targets):
+        key = f"desired.targets[{k}]"
+        if isinstance(t, Point):
+            i = int(np.floor((t.x - grid.x0) / grid.h))
+            j = int(np.floor((t.y - grid.y0) / grid.h))
+            if not (0 <= i < grid.nx and 0 <= j < grid.ny) or not walk[j, i]:
+                raise SceneError(scene.source, key, f"the point ({t.x:g}, {t.y:g}) is not on the floor")
+            points.append((t.x, t.y))
+            continue
+        cells = t.contains(grid.xc, grid.yc) & walk
+        if not cells.any():
+            raise SceneError(scene.source, key, f"covers no floor cell at cell = {grid.h:g} m")
+        mask |= cells
+    return mask, tuple(points)
+
+
+def geodesic_distance(grid: Grid, *, target, points=(), source=None):
+    """Geodesic distance (m) to ``target`` cells and ``points``, around solid cells.
+
+    Parameters
+    ----------
+    grid : Grid
+    target : (ny, nx) bool array
+        Target cells; their faces form the zero level set (D = 0 there).
+    points : sequence of (x, y)
+        Point targets; D is the distance to the point itself.
+    source : str, optional
+        Scene file named in errors.
+
+    Returns
+    -------
+    D : (ny, nx) float array
+        Finite on every walkable cell, ``nan`` on solid cells. Negative
+        inside target cells (signed distance to their boundary).
+
+    Raises
+    ------
+    SceneError
+        When a floor cell cannot reach any target.
+    """
+    import skfmm
+
+    h = grid.h
+    walk = grid.floor | grid.exit
+    if not target.any() and not points:
+        raise SceneError(source or grid.source, "desired.targets",
+                         "the scene has no exits and no targets: nobody knows where to walk")
+    phi = np.where(target, -0.5 * h, 0.5 * h)
+    for px, py in points:
+        # a small circle around the point: its zero level set is resolved to second order
+        r0 = 0.75 * h
+        phi = np.minimum(phi, np.hypot(grid.xc - px, grid.yc - py) - r0)
+    phi = np.ma.MaskedArray(phi, mask=~walk)
+    D = skfmm.distance(phi, dx=h, order=2)
+    unreached = np.ma.getmaskarray(D) & walk
+    D = np.ma.filled(D.astype(float), np.nan)
+    if points:
+        # back to the distance to the points themselves
+        D = D + 0.75 * h
+    bad = (unreached | ~np.isfinite(D)) & grid.floor
+    if bad.any():
+        j, i = np.argwhere(bad)[0]
+        raise SceneError(source or grid.source, "domain",
+                         f"{int(bad.sum())} floor cell(s) cannot reach any target, e.g. the cell at {grid.cell_at(j, i)}")
+    D[~walk] = np.nan
+    return D
+
+
+def scene_distance(scene: Scene, grid: Grid):
+    """:func:`geodesic_distance` to the scene's targets (default the exits)."""
+    mask, points = target_mask(scene, grid)
+    return geodesic_distance(grid, target=mask, points=points, source=scene.source)
+
+
+def _centred(D, valid, axis, h):
+    """Cell-centred derivative along ``axis`` using only walkable neighbours."""
+    Dp = np.zeros_like(D)
+    Dm = np.zeros_like(D)
+    vp = np.zeros_like(valid)
+    vm = np.zeros_like(valid)
+    sl = [slice(None)] * 2
+    src = [slice(None)] * 2
+    sl[axis], src[axis] = slice(0, -1), slice(1, None)
+    Dp[tuple(sl)] = D[tuple(src)]
+    vp[tuple(sl)] = valid[tuple(src)]
+    Dm[tuple(src)] = D[tuple(sl)]
+    vm[tuple(src)] = valid[tuple(sl)]
+    both = vp & vm
+    g = np.zeros_like(D)
+    g[both] = (Dp[both] - Dm[both]) / (2 * h)
+    only_p = vp & ~vm & valid
+    g[only_p] = (Dp[only_p] - D[only_p]) / h
+    only_m = vm & ~vp & valid
+    g[only_m] = (D[only_m] - Dm[only_m]) / h
+    return g
+
+
+def face_velocity(grid: Grid, D, *, speed):
+    """Normal component of U = -speed grad D / |grad D| on every face.
+
+    The normal derivative is the difference of D across the face, the
+    tangential one the mean of the two cells' centred derivatives, so
+    that |U| = speed exactly where grad D is defined. Faces to solid cells
+    and faces out of exits carry no velocity (walls are no-flux, exits
+    absorb and give nothing back).
+
+    Returns
+    -------
+    ux : (ny, nx + 1) array
+        Velocity (m/s) through x-faces, positive towards +x.
+    uy : (ny + 1, nx) array
+        Velocity through y-faces, positive towards +y.
+    """
+    h = grid.h
+    walk = grid.floor | grid.exit
+    Dz = np.where(walk, D, 0.0)
+    gx_c = _centred(Dz, walk, 1, h)
+    gy_c = _centred(Dz, walk, 0, h)
+
+    ux = np.zeros((grid.ny, grid.nx + 1))
+    gn = (Dz[:, 1:] - Dz[:, :-1]) / h
+    gt = 0.5 * (gy_c[:, 1:] + gy_c[:, :-1])
+    ux[:, 1:-1] = _normalised(gn, gt, speed)
+    uy = np.zeros((grid.ny + 1, grid.nx))
+    gn = (Dz[1:, :] - Dz[:-1, :]) / h
+    gt = 0.5 * (gx_c[1:, :] + gx_c[:-1, :])
+    uy[1:-1, :] = _normalised(gn, gt, speed)
+
+    fl, ex = grid.floor, grid.exit
+    # interior x-faces between cells [:, i-1] (left) and [:, i] (right)
+    L, R = slice(None, -1), slice(1, None)
+    _mask_faces(ux[:, 1:-1], fl[:, L], fl[:, R], ex[:, L], ex[:, R])
+    _mask_faces(uy[1:-1, :], fl[L, :], fl[R, :], ex[L, :], ex[R, :])
+    return ux, uy
+
+
+def _normalised(gn, gt, speed):
+    norm = np.hypot(gn, gt)
+    out = np.zeros_like(gn)
+    ok = norm > 1e-12
+    out[ok] = -speed * gn[ok] / norm[ok]
+    return out
+
+
+def _mask_faces(u, fl_l, fl_r, ex_l, ex_r):
+    """Zero the velocity where the face is closed, in place.
+
+    Open faces: floor-floor both ways; floor->exit only (exits give nothing back).
+    """
+    open_ff = fl_l & fl_r
+    to_right_exit = fl_l & ex_r & (u > 0)
+    to_left_exit = ex_l & fl_r & (u < 0)
+    u[~(open_ff | to_right_exit | to_left_exit)] = 0.0

@@ -1,0 +1,226 @@
+"""Scene -> FiPy grid and cell masks.
+
+The simulated box is covered by a FiPy :class:`~fipy.meshes.Grid2D` of
+square cells of side ``h``. FiPy numbers cells with x fastest, so a cell
+vector reshaped to ``(ny, nx)`` is indexed ``[j, i]`` (row = y, column = x);
+every array of this package uses that layout. Faces follow FiPy's order:
+the ``(ny + 1) * nx`` horizontal faces (normal y) first, then the
+``ny * (nx + 1)`` vertical ones (normal x); :func:`fipy_face_vector`
+packs our ``(ny, nx + 1)`` x-face and ``(ny + 1, nx)`` y-face arrays in that
+order.
+
+Each cell is exactly one of: floor (people walk), exit (absorbing,
+pressure 0) or solid (walls, obstacles, outside the floor).
+
+Examples
+--------
+>>> from crowdfv.scene import parse_scene
+>>> scene = parse_scene({"domain": {"bounds": [0, 0, 2, 1], "cell": 0.5,
+...     "exit": [{"rect": [1.5, 0.0, 2.5, 1.0]}]}, "run": {"t_end": 1}})
+>>> g = build_grid(scene)
+>>> g.shape, int(g.floor.sum()), int(g.exit.sum())
+((2, 4), 6, 2)
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .scene import Scene, SceneError
+
+__all__ = ["Grid", "build_grid", "initial_density", "fipy_face_vector", "MAP_LEGEND", "read_floor_plan"]
+
+#: Colour legend of PNG floor plans (``[domain] map``), as in cromosim:
+#: white floor, black walls, red exits. Other colours are an error.
+MAP_LEGEND = {"floor": (255, 255, 255), "wall": (0, 0, 0), "exit": (255, 0, 0)}
+
+
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """A rasterised scene: geometry and cell masks (arrays of shape ``(ny, nx)``)."""
+
+    x0: float
+    y0: float
+    h: float
+    nx: int
+    ny: int
+    floor: np.ndarray
+    exit: np.ndarray
+    source: str = "<grid>"
+
+    @property
+    def shape(self):
+        return (self.ny, self.nx)
+
+    @property
+    def cell_area(self):
+        return self.h * self.h
+
+    @property
+    def solid(self):
+        """Cells nobody can enter: walls, obstacles, outside the floor."""
+        return ~(self.floor | self.exit)
+
+    @cached_property
+    def xc(self):
+        """x of cell centres, ``(ny, nx)``."""
+        return np.broadcast_to(self.x0 + (np.arange(self.nx) + 0.5) * self.h, self.shape)
+
+    @cached_property
+    def yc(self):
+        """y of cell centres, ``(ny, nx)``."""
+        return np.broadcast_to((self.y0 + (np.arange(self.ny) + 0.5) * self.h)[:, None], self.shape)
+
+    @cached_property
+    def mesh(self):
+        """The FiPy ``Grid2D`` of this grid (built on first use: FiPy is slow to import)."""
+        from fipy import Grid2D
+
+        return Grid2D(dx=self.h, dy=self.h, nx=self.nx, ny=self.ny) + ((self.x0,), (self.y0,))
+
+    def cell_at(self, j, i):
+        """Centre of cell ``[j, i]`` in metres, as a string for messages."""
+        return f"({self.x0 + (i + 0.5) * self.h:.3g} m, {self.y0 + (j + 0.5) * self.h:.3g} m)"
+
+    @classmethod
+    def from_masks(cls, floor, exit, *, h=1.0, x0=0.0, y0=0.0):
+        """A grid straight from boolean masks (tests, benchmarks).
+
+        >>> g = Grid.from_masks(np.ones((2, 3), bool), np.zeros((2, 3), bool), h=0.5)
+        >>> g.nx, g.ny, g.cell_area
+        (3, 2, 0.25)
+        """
+        floor = np.asarray(floor, dtype=bool)
+        exit = np.asarray(exit, dtype=bool) & ~floor
+        return cls(x0=float(x0), y0=float(y0), h=float(h), nx=floor.shape[1], ny=floor.shape[0],
+                   floor=floor, exit=exit)
+
+
+def fipy_face_vector(xface, yface):
+    """Pack ``(ny, nx+1)`` x-face and ``(ny+1, nx)`` y-face arrays in FiPy's face order."""
+    return np.concatenate([np.ravel(yface), np.ravel(xface)])
+
+
+def read_floor_plan(path, *, source, key="domain.map"):
+    """Read a PNG plan into masks ``(floor, wall, exit)`` with row 0 at the *bottom*.
+
+    Colours must be exactly those of :data:`MAP_LEGEND` (alpha ignored).
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            rgb = np.asarray(im.convert("RGB"))
+    except FileNotFoundError:
+        raise SceneError(source, key, f"no such file: {path}") from None
+    except (UnidentifiedImageError, OSError, ValueError) as err:
+        raise SceneError(source, key, f"cannot read the image {path}: {err}") from None
+    masks = {name: np.all(rgb == np.array(colour, dtype=rgb.dtype), axis=-1) for name, colour in MAP_LEGEND.items()}
+    known = masks["floor"] | masks["wall"] | masks["exit"]
+    if not known.all():
+        r, c = np.argwhere(~known)[0]
+        raise SceneError(source, key, f"{path}: pixel (row {r}, column {c}) has colour {tuple(int(v) for v in rgb[r, c])}, "
+                         "outside the legend (floor white, wall black, exit red)")
+    return masks["floor"][::-1], masks["wall"][::-1], masks["exit"][::-1]
+
+
+def _union(shapes, x, y):
+    out = np.zeros(x.shape, dtype=bool)
+    for s in shapes:
+        out |= s.contains(x, y)
+    return out
+
+
+def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
+    """Rasterise the scene's domain on square cells of side ``cell`` (default ``domain.cell``).
+
+    The mesh covers the box with ``ceil(width / h)`` by ``ceil(height / h)``
+    cells; a cell whose centre falls outside the box is solid. Floor =
+    (floor shapes, or the box) minus walls minus exits; exit cells are exit
+    cells even under a wall (doors are cut into walls).
+    """
+    src = scene.source
+    d = scene.domain
+    h = float(cell if cell is not None else d.cell)
+    x0, y0, x1, y1 = d.bounds
+    nx = max(1, math.ceil((x1 - x0) / h - 1e-9))
+    ny = max(1, math.ceil((y1 - y0) / h - 1e-9))
+    if nx * ny > 50_000_000:
+        raise SceneError(src, "domain.cell", f"{h:g} m gives {nx} x {ny} cells, more than 5e7; use a coarser cell")
+    if nx * ny < 1 or (nx < 2 and ny < 2):
+        raise SceneError(src, "domain.cell", f"{h:g} m leaves a single cell in the box; use a finer cell")
+    xc = np.broadcast_to(x0 + (np.arange(nx) + 0.5) * h, (ny, nx))
+    yc = np.broadcast_to((y0 + (np.arange(ny) + 0.5) * h)[:, None], (ny, nx))
+    in_box = (xc <= x1) & (yc <= y1)
+
+    if d.map is not None:
+        mfloor, mwall, mexit = read_floor_plan(d.map, source=src)
+        py, px = mfloor.shape
+        ci = np.clip(((xc - x0) / (x1 - x0) * px).astype(int), 0, px - 1)
+        cj = np.clip(((yc - y0) / (y1 - y0) * py).astype(int), 0, py - 1)
+        base_floor, map_wall, map_exit = mfloor[cj, ci], mwall[cj, ci], mexit[cj, ci]
+    else:
+        base_floor = np.ones((ny, nx), dtype=bool)
+        map_wall = map_exit = np.zeros((ny, nx), dtype=bool)
+    if d.floor:
+        base_floor = base_floor & _union(d.floor, xc, yc) if d.map is not None else _union(d.floor, xc, yc)
+
+    exit = map_exit.copy()
+    for k, e in enumerate(d.exit):
+        cells = e.shape.contains(xc, yc) & in_box
+        if not cells.any():
+            raise SceneError(src, f"domain.exit[{k}]", f"covers no cell centre at cell = {h:g} m "
+                             "(the exit vanishes from the grid; use a smaller domain.cell)")
+        exit |= cells
+    exit &= in_box
+    wall = map_wall | _union(d.wall, xc, yc)
+    floor = base_floor & ~wall & ~exit & in_box
+    grid = Grid(x0=float(x0), y0=float(y0), h=h, nx=nx, ny=ny, floor=floor, exit=exit, source=src)
+    if not floor.any():
+        raise SceneError(src, "domain", "no floor cell is left (walls and exits cover the whole floor)")
+    # an exit must touch the floor through a face, otherwise nobody can leave through it
+    touch = _face_neighbours(floor)
+    for k, e in enumerate(d.exit):
+        cells = e.shape.contains(xc, yc) & exit
+        if not (cells & touch).any():
+            raise SceneError(src, f"domain.exit[{k}]", f"touches no floor cell at cell = {h:g} m "
+                             "(a door closed by the grid; use a smaller domain.cell or move the exit)")
+    return grid
+
+
+def _face_neighbours(mask):
+    """Cells that share a face with a cell of ``mask``."""
+    out = np.zeros_like(mask)
+    out[1:, :] |= mask[:-1, :]
+    out[:-1, :] |= mask[1:, :]
+    out[:, 1:] |= mask[:, :-1]
+    out[:, :-1] |= mask[:, 1:]
+    return out
+
+
+def initial_density(scene: Scene, grid: Grid) -> np.ndarray:
+    """The initial crowd on floor cells: the groups' densities added up, ``(ny, nx)``.
+
+    Raises :class:`SceneError` where groups add up above ``crowd.max_density``
+    and warns (``UserWarning``) when the crowd is empty.
+    """
+    crowd = scene.crowd
+    rho = np.zeros(grid.shape)
+    for k, g in enumerate(crowd.group):
+        cells = g.shape.contains(grid.xc, grid.yc) & grid.floor
+        if not cells.any() and g.density > 0:
+            raise SceneError(scene.source, f"crowd.group[{k}]", f"covers no floor cell at cell = {grid.h:g} m")
+        rho[cells] += g.density
+    over = rho > crowd.max_density * (1 + 1e-12)
+    if over.any():
+        j, i = np.argwhere(over)[0]
+        raise SceneError(scene.source, "crowd.group", f"overlapping groups add up to {rho[j, i]:g} persons/m^2 at "
+                         f"{grid.cell_at(j, i)}, above crowd.max_density = {crowd.max_density:g}")
+    if not rho.any():
+        warnings.warn(f"{scene.source}: crowd: the crowd is empty (nobody on the floor)", UserWarning, stacklevel=2)
+    return rho

@@ -1,0 +1,553 @@
+"""Scene files: TOML in SI units, parsed into frozen dataclasses.
+
+A scene is data, separate from the solver. :func:`load_scene` reads a
+file, applies ``--set`` style overrides and validates every key; any
+problem raises :class:`SceneError`, whose message names the file and the
+key (``<file>: <key>: <what is wrong>``).
+
+Examples
+--------
+>>> scene = parse_scene({
+...     "domain": {"bounds": [0, 0, 4, 2], "cell": 0.5,
+...                "exit": [{"rect": [3.9, 0.5, 4.0, 1.5]}]},
+...     "crowd": {"group": [{"rect": [0, 0, 2, 2], "density": 0.5}]},
+...     "run": {"t_end": 2.0},
+... })
+>>> scene.run.scheme, scene.crowd.max_density, len(scene.domain.exit)
+('upwind', 1.0, 1)
+>>> parse_scene({"domain": {"bounds": [0, 0, 1, 1], "cel": 0.1}, "run": {"t_end": 1}})
+Traceback (most recent call last):
+...
+crowdfv.scene.SceneError: <dict>: domain.cel: unknown key (did you mean 'cell'?)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .shapes import Disk, Point, Polygon, Rect, Shape, polygon_self_intersects
+
+__all__ = [
+    "SceneError",
+    "Scene",
+    "Domain",
+    "ExitSpec",
+    "Group",
+    "Crowd",
+    "Desired",
+    "RunParams",
+    "OutputParams",
+    "FrontParams",
+    "CAParams",
+    "SCHEMES",
+    "LIMITERS",
+    "load_scene",
+    "parse_scene",
+    "apply_overrides",
+]
+
+#: Transport schemes a scene may name (``[run] scheme``).
+SCHEMES = ("upwind", "muscl")
+#: Slope limiters of the ``muscl`` scheme (``[run] limiter``).
+LIMITERS = ("minmod", "vanleer", "mc", "superbee")
+#: Neighbourhoods of the cellular automaton (``[ca] neighbourhood``).
+NEIGHBOURHOODS = ("von_neumann", "moore")
+
+
+class SceneError(ValueError):
+    """Bad scene input; ``str(err)`` is the one-line message ``<file>: <key>: <what>``."""
+
+    def __init__(self, source: str, key: str, message: str):
+        self.source = str(source)
+        self.key = key
+        self.message = message
+        super().__init__(f"{self.source}: {key}: {message}" if key else f"{self.source}: {message}")
+
+
+# ----------------------------------------------------------------------------
+# Parameter dataclasses: the one typed place where parameters live.
+# ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ExitSpec:
+    """An absorbing exit: a shape whose cells have pressure 0 and remove people."""
+
+    shape: Shape
+
+
+@dataclass(frozen=True)
+class Domain:
+    bounds: tuple[float, float, float, float]
+    cell: float
+    floor: tuple[Shape, ...] = ()
+    wall: tuple[Shape, ...] = ()
+    exit: tuple[ExitSpec, ...] = ()
+    map: Path | None = None
+
+
+@dataclass(frozen=True)
+class Group:
+    """Initial crowd: uniform ``density`` (persons/m^2) on ``shape``; groups add up."""
+
+    shape: Shape
+    density: float
+
+
+@dataclass(frozen=True)
+class Crowd:
+    max_density: float = 1.0
+    speed: float = 1.0
+    group: tuple[Group, ...] = ()
+
+
+@dataclass(frozen=True)
+class Desired:
+    """Targets of the desired velocity; empty means 'the exits'."""
+
+    targets: tuple[Shape, ...] = ()
+
+
+@dataclass(frozen=True)
+class RunParams:
+    t_end: float
+    cfl: float = 0.5
+    scheme: str = "upwind"
+    limiter: str = "minmod"
+    output_every: float = 1.0
+    #: fraction of the initial crowd that may remain for "100 % evacuated"
+    evacuated_tolerance: float = 1e-4
+    #: how many times a step may halve dt before the run stops with an error
+    max_dt_halvings: int = 8
+
+
+@dataclass(frozen=True)
+class OutputParams:
+    fields: bool = True
+    fronts: bool = True
+
+
+@dataclass(frozen=True)
+class FrontParams:
+    #: Gaussian smoothing (in cells) of the level-set functions before contouring
+    smoothing: float = 1.0
+    #: crowd edge = contour of density at this fraction of the lowest group density
+    edge_fraction: float = 0.5
+
+
+@dataclass(frozen=True)
+class CAParams:
+    """Floor-field cellular automaton (Kirchner & Schadschneider 2002)."""
+
+    cell: float = 0.4
+    dt: float | None = None
+    k_s: float = 10.0
+    k_d: float = 1.0
+    alpha: float = 0.3
+    delta: float = 0.3
+    friction: float = 0.0
+    neighbourhood: str = "von_neumann"
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Scene:
+    domain: Domain
+    run: RunParams
+    crowd: Crowd = Crowd()
+    desired: Desired = Desired()
+    output: OutputParams = OutputParams()
+    fronts: FrontParams = FrontParams()
+    ca: CAParams = CAParams()
+    source: str = field(default="<dict>", compare=False)
+
+    @property
+    def base_dir(self) -> Path:
+        """Folder relative to which paths in the scene (``domain.map``) resolve."""
+        p = Path(self.source)
+        return p.parent if p.suffix else Path(".")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved parameters (defaults filled in) as plain TOML-like data."""
+        return {name: _to_plain(getattr(self, name)) for name in _SECTIONS}
+
+    def replace(self, **sections) -> "Scene":
+        """A copy with whole sections or ``section__key`` values replaced.
+
+        >>> s = parse_scene({"domain": {"bounds": [0, 0, 1, 1], "cell": 0.5}, "run": {"t_end": 1}})
+        >>> s.replace(run__cfl=0.25).run.cfl
+        0.25
+        """
+        direct = {k: v for k, v in sections.items() if "__" not in k}
+        for k, v in sections.items():
+            if "__" in k:
+                sec, key = k.split("__", 1)
+                base = direct.get(sec, getattr(self, sec))
+                direct[sec] = dataclasses.replace(base, **{key: v})
+        return dataclasses.replace(self, **direct)
+
+
+def _to_plain(obj):
+    if isinstance(obj, (Rect, Disk, Polygon, Point)):
+        return obj.to_toml()
+    if isinstance(obj, (ExitSpec, Group)):
+        d = {k: _to_plain(v) for k, v in dataclasses.asdict(obj).items() if k != "shape"}
+        return {**obj.shape.to_toml(), **d}
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple):
+        return [_to_plain(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+# ----------------------------------------------------------------------------
+# Schema: every section, its keys, and their kinds.
+# ----------------------------------------------------------------------------
+_REQUIRED = object()
+_SHAPE_KEYS = ("rect", "disk", "polygon", "point")
+
+# kind names: "float", "pos", "nonneg", "int", "bool", "str", "bounds", "path", "shapes:<extra>", "choice:<a|b>"
+_SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
+    "domain": {
+        "bounds": ("bounds", _REQUIRED),
+        "cell": ("pos", _REQUIRED),
+        "floor": ("shapes", ()),
+        "wall": ("shapes", ()),
+        "exit": ("shapes", ()),
+        "map": ("path", None),
+    },
+    "crowd": {
+        "max_density": ("pos", 1.0),
+        "speed": ("pos", 1.0),
+        "group": ("shapes:density", ()),
+    },
+    "desired": {"targets": ("shapes:point", ())},
+    "run": {
+        "t_end": ("nonneg", _REQUIRED),
+        "cfl": ("cfl", 0.5),
+        "scheme": ("choice", SCHEMES, "upwind"),
+        "limiter": ("choice", LIMITERS, "minmod"),
+        "output_every": ("pos", 1.0),
+        "evacuated_tolerance": ("fraction", 1e-4),
+        "max_dt_halvings": ("int", 8),
+    },
+    "output": {"fields": ("bool", True), "fronts": ("bool", True)},
+    "fronts": {"smoothing": ("nonneg", 1.0), "edge_fraction": ("fraction", 0.5)},
+    "ca": {
+        "cell": ("pos", 0.4),
+        "dt": ("pos_or_none", None),
+        "k_s": ("nonneg", 10.0),
+        "k_d": ("nonneg", 1.0),
+        "alpha": ("fraction", 0.3),
+        "delta": ("fraction", 0.3),
+        "friction": ("fraction", 0.0),
+        "neighbourhood": ("choice", NEIGHBOURHOODS, "von_neumann"),
+        "seed": ("int", 0),
+    },
+}
+_REQUIRED_SECTIONS = ("domain", "run")
+
+
+def _spec(entry):
+    """(kind, choices, default) of a schema entry."""
+    if entry[0] == "choice":
+        return entry[0], entry[1], entry[2]
+    return entry[0], None, entry[1]
+
+
+def _closest(name, options):
+    m = difflib.get_close_matches(name, list(options), n=1, cutoff=0.5)
+    return f" (did you mean '{m[0]}'?)" if m else ""
+
+
+class _Parser:
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, key, message):
+        raise SceneError(self.source, key, message)
+
+    # --- scalars ------------------------------------------------------------
+    def number(self, value, key):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(key, f"expected a number, got {_describe(value)}")
+        value = float(value)
+        if not math.isfinite(value):
+            self.fail(key, f"must be finite, got {value}")
+        return value
+
+    def scalar(self, kind, choices, value, key):
+        if kind in ("float", "pos", "nonneg", "fraction", "cfl"):
+            v = self.number(value, key)
+            if kind == "pos" and v <= 0:
+                self.fail(key, f"must be > 0, got {v:g}")
+            if kind == "nonneg" and v < 0:
+                self.fail(key, f"must be >= 0, got {v:g}")
+            if kind == "fraction" and not 0 <= v <= 1:
+                self.fail(key, f"must lie in [0, 1], got {v:g}")
+            if kind == "cfl" and not 0 < v <= 1:
+                self.fail(key, f"must lie in (0, 1], got {v:g} (the explicit transport is unstable above 1)")
+            return v
+        if kind == "pos_or_none":
+            return None if value is None else self.scalar("pos", None, value, key)
+        if kind == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                self.fail(key, f"expected an integer, got {_describe(value)}")
+            if value < 0:
+                self.fail(key, f"must be >= 0, got {value}")
+            return int(value)
+        if kind == "bool":
+            if not isinstance(value, bool):
+                self.fail(key, f"expected true or false, got {_describe(value)}")
+            return value
+        if kind == "choice":
+            if not isinstance(value, str) or value not in choices:
+                self.fail(key, f"must be one of {', '.join(map(repr, choices))}, got {value!r}"
+                          + (_closest(value, choices) if isinstance(value, str) else ""))
+            return value
+        if kind == "path":
+            if not isinstance(value, str) or not value:
+                self.fail(key, f"expected a file name, got {_describe(value)}")
+            return Path(value)
+        if kind == "bounds":
+            if not isinstance(value, list) or len(value) != 4:
+                self.fail(key, f"expected [x0, y0, x1, y1] (4 numbers), got {_describe(value)}")
+            b = tuple(self.number(v, f"{key}[{i}]") for i, v in enumerate(value))
+            if not (b[0] < b[2] and b[1] < b[3]):
+                self.fail(key, f"needs x0 < x1 and y0 < y1, got {list(b)}")
+            return b
+        raise AssertionError(kind)  # pragma: no cover - schema bug
+
+    # --- shapes -------------------------------------------------------------
+    def point(self, value, key):
+        if not isinstance(value, list) or len(value) != 2:
+            self.fail(key, f"expected a point [x, y], got {_describe(value)}")
+        return tuple(self.number(v, f"{key}[{i}]") for i, v in enumerate(value))
+
+    def shape(self, table, key, *, allow_point):
+        kinds = [k for k in _SHAPE_KEYS if k in table]
+        if len(kinds) != 1:
+            allowed = _SHAPE_KEYS if allow_point else _SHAPE_KEYS[:3]
+            if not kinds:
+                unknown = [k for k in table if k not in ("density", "name")]
+                hint = f"; unknown shape {unknown[0]!r}{_closest(unknown[0], allowed)}" if unknown else ""
+                self.fail(key, f"needs exactly one shape key of {', '.join(allowed)}{hint}")
+            self.fail(key, f"has several shape keys ({', '.join(kinds)}); give one per entry")
+        kind = kinds[0]
+        v = table[kind]
+        k = f"{key}.{kind}"
+        if kind == "point":
+            if not allow_point:
+                self.fail(k, "a point has no area; points are allowed only as desired.targets")
+            return Point(*self.point(v, k))
+        if kind == "rect":
+            if not isinstance(v, list) or len(v) != 4:
+                self.fail(k, f"expected [x0, y0, x1, y1], got {_describe(v)}")
+            r = [self.number(c, f"{k}[{i}]") for i, c in enumerate(v)]
+            if not (r[0] < r[2] and r[1] < r[3]):
+                self.fail(k, f"needs x0 < x1 and y0 < y1, got {r}")
+            return Rect(*r)
+        if kind == "disk":
+            if not isinstance(v, list) or len(v) != 3:
+                self.fail(k, f"expected [cx, cy, r], got {_describe(v)}")
+            d = [self.number(c, f"{k}[{i}]") for i, c in enumerate(v)]
+            if d[2] <= 0:
+                self.fail(k, f"radius must be > 0, got {d[2]:g}")
+            return Disk(*d)
+        # polygon
+        if not isinstance(v, list) or len(v) < 3:
+            self.fail(k, f"a polygon needs at least 3 points [[x, y], ...], got {_describe(v)}")
+        pts = tuple(self.point(p, f"{k}[{i}]") for i, p in enumerate(v))
+        if polygon_self_intersects(pts):
+            self.fail(k, "the polygon intersects itself")
+        poly = Polygon(pts)
+        if poly.area <= 0:
+            self.fail(k, "the polygon has zero area")
+        return poly
+
+    def shapes(self, value, key, extra, bounds):
+        if isinstance(value, dict):
+            value = [value]
+        if not isinstance(value, list):
+            self.fail(key, f"expected a list of shapes ([[{key}]] tables), got {_describe(value)}")
+        out = []
+        for i, table in enumerate(value):
+            k = f"{key}[{i}]"
+            if not isinstance(table, dict):
+                self.fail(k, f"expected a table with a shape key, got {_describe(table)}")
+            allowed = set(_SHAPE_KEYS) | ({extra} if extra and extra != "point" else set())
+            for name in table:
+                if name not in allowed:
+                    self.fail(f"{k}.{name}", "unknown key" + _closest(name, allowed))
+            shape = self.shape(table, k, allow_point=(extra == "point"))
+            x0, y0, x1, y1 = shape.bbox
+            if bounds is not None and (x1 < bounds[0] or x0 > bounds[2] or y1 < bounds[1] or y0 > bounds[3]):
+                self.fail(k, f"lies entirely outside domain.bounds {list(bounds)}")
+            if extra == "density":
+                if "density" not in table:
+                    self.fail(f"{k}.density", "missing required key")
+                dens = self.number(table["density"], f"{k}.density")
+                if dens < 0:
+                    self.fail(f"{k}.density", f"must be >= 0, got {dens:g}")
+                out.append(Group(shape, dens))
+            elif key == "domain.exit":
+                out.append(ExitSpec(shape))
+            else:
+                out.append(shape)
+        return tuple(out)
+
+    # --- sections -----------------------------------------------------------
+    def section(self, name, table, bounds):
+        schema = _SECTIONS[name]
+        if not isinstance(table, dict):
+            self.fail(name, f"expected a table [{name}], got {_describe(table)}")
+        for key in table:
+            if key not in schema:
+                self.fail(f"{name}.{key}", "unknown key" + _closest(key, schema))
+        values = {}
+        for key, entry in schema.items():
+            kind, choices, default = _spec(entry)
+            full = f"{name}.{key}"
+            if key not in table:
+                if default is _REQUIRED:
+                    self.fail(full, "missing required key")
+                values[key] = default
+                continue
+            if kind.startswith("shapes"):
+                extra = kind.partition(":")[2] or None
+                values[key] = self.shapes(table[key], full, extra, bounds)
+            else:
+                values[key] = self.scalar(kind, choices, table[key], full)
+        return values
+
+
+def _describe(value):
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    if isinstance(value, dict):
+        return "a table"
+    return f"{type(value).__name__} {value!r}"
+
+
+_CLASSES = {
+    "domain": Domain,
+    "crowd": Crowd,
+    "desired": Desired,
+    "run": RunParams,
+    "output": OutputParams,
+    "fronts": FrontParams,
+    "ca": CAParams,
+}
+
+
+def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:
+    """Validate a scene given as a dict (the parsed TOML) and build a :class:`Scene`."""
+    p = _Parser(source)
+    if not isinstance(data, dict):
+        p.fail("", "a scene must be a TOML table")
+    for name in data:
+        if name not in _SECTIONS:
+            p.fail(name, "unknown section" + _closest(name, _SECTIONS))
+    for name in _REQUIRED_SECTIONS:
+        if name not in data:
+            p.fail(name, f"missing required section [{name}]")
+    domain = p.section("domain", data["domain"], None)
+    bounds = domain["bounds"]
+    # shapes are checked against the box once the box is known
+    domain = p.section("domain", data["domain"], bounds)
+    sections = {"domain": Domain(**domain)}
+    for name in _SECTIONS:
+        if name == "domain":
+            continue
+        sections[name] = _CLASSES[name](**p.section(name, data.get(name, {}), bounds))
+    crowd = sections["crowd"]
+    for i, g in enumerate(crowd.group):
+        if g.density > crowd.max_density:
+            p.fail(f"crowd.group[{i}].density", f"{g.density:g} exceeds crowd.max_density = {crowd.max_density:g}")
+    if sections["run"].output_every > 0 and sections["run"].t_end < 0:  # pragma: no cover - guarded above
+        p.fail("run.t_end", "must be >= 0")
+    return Scene(**sections, source=source)
+
+
+# ----------------------------------------------------------------------------
+# Files and overrides
+# ----------------------------------------------------------------------------
+_BARE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+
+
+def _parse_value(text: str, source: str, key: str):
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError as err:
+        if _BARE.match(text) and text not in ("true", "false", "inf", "nan"):
+            return text  # a shell ate the quotes of a string: run.scheme=muscl
+        raise SceneError(source, key, f"--set value {text!r} is not a TOML value ({err})") from None
+
+
+def apply_overrides(data: dict, overrides, *, source: str = "<dict>") -> dict:
+    """Apply ``KEY=VALUE`` overrides (VALUE a TOML value) to a scene dict; returns a new dict.
+
+    >>> d = apply_overrides({"run": {"t_end": 1}}, ["run.scheme=muscl", "domain.cell=0.05"])
+    >>> d["run"]["scheme"], d["domain"]["cell"]
+    ('muscl', 0.05)
+    >>> apply_overrides({}, ["run.cfll=0.5"])
+    Traceback (most recent call last):
+    ...
+    crowdfv.scene.SceneError: <dict>: run.cfll: --set on a key that does not exist (did you mean 'cfl'?)
+    """
+    import copy
+
+    out = copy.deepcopy(data)
+    for item in overrides:
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise SceneError(source, item, "--set expects KEY=VALUE, e.g. --set domain.cell=0.05")
+        parts = key.split(".")
+        if len(parts) != 2 or parts[0] not in _SECTIONS or parts[1] not in _SECTIONS[parts[0]]:
+            if parts[0] not in _SECTIONS:
+                hint = _closest(parts[0], _SECTIONS)
+            else:
+                hint = _closest(parts[-1], _SECTIONS[parts[0]])
+            raise SceneError(source, key, "--set on a key that does not exist" + hint)
+        value = _parse_value(text.strip(), source, key)
+        section = out.setdefault(parts[0], {})
+        if not isinstance(section, dict):
+            raise SceneError(source, parts[0], "is not a table")
+        section[parts[1]] = value
+    return out
+
+
+def load_scene(path, *, overrides=()) -> Scene:
+    """Read a TOML scene file, apply overrides (``["run.cfl=0.3", ...]``) and validate it.
+
+    Relative paths inside the scene (``domain.map``) are resolved against the file's folder.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError(source, "", "no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(source, "", f"cannot read the file ({err.__class__.__name__}: {err})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(source, "", f"TOML syntax error: {err}") from None
+    data = apply_overrides(data, overrides, source=source)
+    scene = parse_scene(data, source=source)
+    if scene.domain.map is not None and not scene.domain.map.is_absolute():
+        scene = scene.replace(domain__map=(path.parent / scene.domain.map))
+    return scene

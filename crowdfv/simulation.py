@@ -1,0 +1,446 @@
+"""The continuum solver: a :class:`Simulation` you can step, and :func:`simulate`.
+
+Data flow of one step (``Simulation.step``)::
+
+    rho^n --transport (free, U)--> rho* --exits absorb--> --LCP projection--> rho^{n+1}
+
+The transport scheme and the LCP solver are plain functions passed in
+(defaults from the scene's ``[run]`` table); output handlers are passed to
+:meth:`Simulation.run` and called at every output time.
+
+Examples
+--------
+>>> from crowdfv.scene import parse_scene
+>>> scene = parse_scene({
+...     "domain": {"bounds": [0, 0, 3, 1], "cell": 0.25, "exit": [{"rect": [2.75, 0, 3, 1]}]},
+...     "crowd": {"group": [{"rect": [0, 0, 1.5, 1], "density": 0.9}]},
+...     "run": {"t_end": 1.0, "output_every": 0.5}})
+>>> result = Simulation(scene).run()
+>>> result.timeseries["t"].tolist()
+[0.0, 0.5, 1.0]
+
+Owning the loop:
+
+>>> sim = Simulation(scene)
+>>> while sim.t < 1.0:
+...     info = sim.step()
+>>> bool(abs(sim.inside + sim.evacuated - sim.initial_mass) < 1e-12)
+True
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import congestion as cg
+from . import transport as tr
+from .desired import face_velocity, scene_distance
+from .fronts import PACKED_FRACTION, track_fronts
+from .grid import build_grid, initial_density
+from .scene import Scene
+
+__all__ = ["Simulation", "StepInfo", "Result", "SolverError", "simulate", "scheme_for", "TIMESERIES_COLUMNS",
+           "EVACUATION_LEVELS"]
+
+#: columns of ``timeseries.csv`` (the first five are the contract)
+TIMESERIES_COLUMNS = (
+    "t", "inside", "evacuated", "congested_area", "max_density",
+    "exit_flow", "mass_error", "steps", "dt", "pressure_steps", "lcp_iterations", "kkt_residual",
+)
+#: evacuated fractions whose times ``summary.json`` reports
+EVACUATION_LEVELS = (0.5, 0.9, 0.99, 1.0)
+
+#: density bounds are checked to this relative round-off
+BOUND_TOL = 1e-9
+
+
+class SolverError(RuntimeError):
+    """The step could not keep 0 <= rho <= rho_max even with the smallest allowed dt."""
+
+
+def scheme_for(run):
+    """The transport kernel a ``[run]`` table names (``scheme``, ``limiter``).
+
+    >>> from crowdfv.scene import RunParams
+    >>> scheme_for(RunParams(t_end=1.0, scheme="muscl", limiter="vanleer")).__name__
+    'muscl_vanleer'
+    """
+    if run.scheme == "upwind":
+        return tr.upwind
+    return tr.make_muscl(tr.LIMITERS[run.limiter])
+
+
+@contextlib.contextmanager
+def single_threaded_blas():
+    """Pin BLAS to one thread for the small sparse work of a run (threadpoolctl), then restore."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    t: float
+    dt: float
+    pressure: bool
+    lcp: cg.LCPResult | None
+    halvings: int
+    fallback: bool
+
+
+@dataclass
+class Result:
+    """What :meth:`Simulation.run` returns: the time series, the summary and the final state."""
+
+    timeseries: dict
+    summary: dict
+    simulation: "Simulation" = field(repr=False)
+
+
+def _version():
+    from . import __version__
+
+    return __version__
+
+
+class Simulation:
+    """The continuum model on a scene; own the loop with :meth:`step`, or call :meth:`run`.
+
+    Parameters
+    ----------
+    scene : Scene
+    transport : callable, optional
+        A transport kernel (see :mod:`crowdfv.transport`); default from ``run.scheme``.
+    lcp_solver : callable, optional
+        An LCP solver (see :mod:`crowdfv.congestion`); default :func:`~crowdfv.congestion.active_set`.
+    fallback_solver : callable, optional
+        Used when ``lcp_solver`` does not converge; default policy iteration with direct solves.
+    inner : callable, optional
+        Inner linear solver of the active-set method.
+    """
+
+    def __init__(self, scene: Scene, *, transport=None, lcp_solver=None, fallback_solver=None, inner=None):
+        t0 = time.perf_counter()
+        self.scene = scene
+        self.grid = grid = build_grid(scene)
+        self.rho_max = scene.crowd.max_density
+        self.rho = initial_density(scene, grid)
+        self.D = scene_distance(scene, grid)
+        self.ux, self.uy = face_velocity(grid, self.D, speed=scene.crowd.speed)
+        fl = grid.floor
+        self.open_x = np.zeros((grid.ny, grid.nx + 1), dtype=bool)
+        self.open_x[:, 1:-1] = fl[:, :-1] & fl[:, 1:]
+        self.open_y = np.zeros((grid.ny + 1, grid.nx), dtype=bool)
+        self.open_y[1:-1, :] = fl[:-1, :] & fl[1:, :]
+        self.transport = transport or scheme_for(scene.run)
+        self.lcp_solver = lcp_solver or cg.active_set
+        self.fallback_solver = fallback_solver or cg.policy_iteration
+        self.inner = inner or cg.auto_inner
+        self.dt_stable = tr.stable_dt(self.ux, self.uy, grid.h, cfl=scene.run.cfl,
+                                      cfl_factor=getattr(self.transport, "cfl_factor", 0.5))
+        self.has_exits = bool(grid.exit.any())
+        self._op = None  # the congestion operator, built on the first packed step
+        self.z = None  # last LCP solution (density units), the warm start
+        self._z_older = None  # the one before, for a linear extrapolation in time
+        self.p = np.zeros(grid.shape)  # last pressure, m^2/s
+        self.t = 0.0
+        self.steps = 0
+        self.evacuated = 0.0
+        self.initial_mass = self.inside
+        self.counters = dict(pressure_steps=0, lcp_iterations=0, inner_iterations=0, fallbacks=0,
+                             dt_halvings=0, lcp_seconds=0.0, transport_seconds=0.0)
+        self.max_kkt_residual = 0.0
+        self.max_density_seen = float(self.rho.max(initial=0.0))
+        self.min_density_seen = float(self.rho.min(initial=0.0))
+        self.setup_seconds = time.perf_counter() - t0
+        self.evacuation_times = {lvl: None for lvl in EVACUATION_LEVELS}
+        self._prev_frac = 0.0
+
+    # ------------------------------------------------------------------
+    # state, as numbers and as FiPy variables
+    # ------------------------------------------------------------------
+    @property
+    def inside(self):
+        """Persons on the floor."""
+        return float(self.rho.sum() * self.grid.cell_area)
+
+    @property
+    def congested_area(self):
+        """m^2 of floor with rho >= rho_max (1 - 1e-6)."""
+        return float(np.count_nonzero(self.rho >= self.rho_max * PACKED_FRACTION) * self.grid.cell_area)
+
+    @property
+    def mesh(self):
+        """The FiPy ``Grid2D``."""
+        return self.grid.mesh
+
+    def cell_variable(self, values, name):
+        """A FiPy ``CellVariable`` on :attr:`mesh` holding a ``(ny, nx)`` field."""
+        from fipy import CellVariable
+
+        return CellVariable(mesh=self.mesh, value=np.ravel(values).copy(), name=name)
+
+    @property
+    def density_variable(self):
+        return self.cell_variable(self.rho, "rho")
+
+    @property
+    def pressure_variable(self):
+        return self.cell_variable(self.p, "p")
+
+    @property
+    def velocity_variable(self):
+        """Desired velocity U as a rank-1 FiPy ``FaceVariable`` (normal components on faces)."""
+        from fipy import FaceVariable
+
+        from .grid import fipy_face_vector
+
+        ny, nx = self.grid.shape
+        vx = fipy_face_vector(self.ux, np.zeros((ny + 1, nx)))
+        vy = fipy_face_vector(np.zeros((ny, nx + 1)), self.uy)
+        return FaceVariable(mesh=self.mesh, rank=1, value=np.vstack([vx, vy]))
+
+    @property
+    def operator(self):
+        if self._op is None:
+            self._op = cg.CongestionOperator.from_grid(self.grid)
+        return self._op
+
+    def components(self):
+        """Which model components this run needed so far."""
+        return {
+            "eikonal": True,
+            "transport": self.transport.__name__,
+            "lcp": self.counters["pressure_steps"] > 0,
+            "pressure_steps": self.counters["pressure_steps"],
+            "exit_accounting": self.has_exits,
+            "fronts": bool(self.scene.output.fronts),
+            "lcp_fallbacks": self.counters["fallbacks"],
+            "dt_halvings": self.counters["dt_halvings"],
+        }
+
+    # ------------------------------------------------------------------
+    # one step
+    # ------------------------------------------------------------------
+    def _attempt(self, dt):
+        """One transport + projection step of size dt; None when the bounds fail."""
+        g = self.grid
+        t0 = time.perf_counter()
+        rho = self.transport(self.rho, self.ux, self.uy, dt, g.h, open_x=self.open_x, open_y=self.open_y)
+        out = 0.0
+        if self.has_exits:
+            out = float(rho[g.exit].sum() * g.cell_area)
+            rho[g.exit] = 0.0
+        self.counters["transport_seconds"] += time.perf_counter() - t0
+        lcp = None
+        fallback = False
+        z = None
+        if rho.max(initial=0.0) > self.rho_max * (1 + 1e-12):
+            op = self.operator
+            rs = op.gather(rho)
+            problem = op.problem(rs, rho_max=self.rho_max)
+            lcp = self.lcp_solver(problem, z0=self._warm_start(), inner=self.inner)
+            if not lcp.converged:
+                fallback = True
+                lcp = self.fallback_solver(problem, z0=None)
+                if not lcp.converged:
+                    return None
+            z = lcp.z
+            rho.ravel()[op.cells] = rs + op.apply(z)
+            if self.has_exits:
+                out += float(np.dot(op.exit_faces, z) * g.cell_area)
+        lo, hi = float(rho.min(initial=0.0)), float(rho.max(initial=0.0))
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo < -BOUND_TOL * self.rho_max \
+                or hi > self.rho_max * (1 + BOUND_TOL):
+            return None
+        return rho, out, z, lcp, fallback
+
+    def _warm_start(self):
+        """Initial guess of the LCP: the last pressure, linearly extrapolated when two are known."""
+        if self.z is None or self._z_older is None:
+            return self.z
+        return 2.0 * self.z - self._z_older
+
+    def step(self, dt=None) -> StepInfo:
+        """Advance by ``min(dt, stable dt)``; halve dt (up to ``run.max_dt_halvings``) if bounds fail."""
+        dt = self.dt_stable if dt is None else min(float(dt), self.dt_stable)
+        if not math.isfinite(dt):
+            dt = self.scene.run.output_every  # nothing moves: any step is exact
+        halvings = 0
+        while True:
+            res = self._attempt(dt)
+            if res is not None:
+                break
+            if halvings >= self.scene.run.max_dt_halvings:
+                j, i = np.unravel_index(np.argmax(np.abs(self.rho - 0.5 * self.rho_max)), self.rho.shape)
+                raise SolverError(f"t = {self.t:.6g} s: the step cannot keep 0 <= rho <= rho_max even at "
+                                  f"dt = {dt:.3g} s (after {halvings} halvings), near {self.grid.cell_at(j, i)}")
+            dt *= 0.5
+            halvings += 1
+        rho, out, z, lcp, fallback = res
+        self.rho = rho
+        self.evacuated += out
+        self.t += dt
+        self.steps += 1
+        self.counters["dt_halvings"] += halvings
+        if lcp is not None:
+            self.counters["pressure_steps"] += 1
+            self.counters["lcp_iterations"] += lcp.iterations
+            self.counters["inner_iterations"] += lcp.inner_iterations
+            self.counters["lcp_seconds"] += lcp.seconds
+            self.counters["fallbacks"] += int(fallback)
+            self.max_kkt_residual = max(self.max_kkt_residual, lcp.residual)
+            self._z_older = self.z
+            self.z = z
+            self.p = self.operator.scatter(z * self.grid.cell_area / (dt * self.rho_max))
+        elif self.z is not None:
+            self.z = self._z_older = None
+            self.p = np.zeros(self.grid.shape)
+        self.max_density_seen = max(self.max_density_seen, float(rho.max(initial=0.0)))
+        self.min_density_seen = min(self.min_density_seen, float(rho.min(initial=0.0)))
+        self._track_evacuation(dt)
+        return StepInfo(t=self.t, dt=dt, pressure=lcp is not None, lcp=lcp, halvings=halvings, fallback=fallback)
+
+    def _track_evacuation(self, dt):
+        if self.initial_mass <= 0 or not self.has_exits:
+            return
+        frac = self.evacuated / self.initial_mass
+        tol = self.scene.run.evacuated_tolerance
+        for lvl, when in self.evacuation_times.items():
+            target = lvl if lvl < 1.0 else 1.0 - tol
+            if when is None and frac >= target:
+                f0 = self._prev_frac
+                s = 1.0 if frac <= f0 else (target - f0) / (frac - f0)
+                self.evacuation_times[lvl] = self.t - dt + s * dt
+        self._prev_frac = frac
+
+    def advance_to(self, t_target, *, on_step=None):
+        """Step until ``t == t_target`` (the last step is shortened to land on it)."""
+        while self.t < t_target - 1e-12 * max(1.0, t_target):
+            self.step(dt=t_target - self.t)
+            if on_step is not None:
+                on_step(self)
+        if self.t > t_target - 1e-9 * max(1.0, t_target):
+            self.t = max(self.t, float(t_target))  # snap the round-off of the last step
+
+    # ------------------------------------------------------------------
+    # the loop
+    # ------------------------------------------------------------------
+    def row(self, prev=None):
+        """A time-series row of the current state (``prev``: the previous row, for rates)."""
+        inside = self.inside
+        m0 = self.initial_mass
+        flow = 0.0
+        if prev is not None and self.t > prev["t"]:
+            flow = (self.evacuated - prev["evacuated"]) / (self.t - prev["t"])
+        return {
+            "t": self.t,
+            "inside": inside,
+            "evacuated": self.evacuated,
+            "congested_area": self.congested_area,
+            "max_density": float(self.rho.max(initial=0.0)),
+            "exit_flow": flow,
+            "mass_error": (inside + self.evacuated - m0) / m0 if m0 > 0 else inside + self.evacuated,
+            "steps": self.steps,
+            "dt": self.dt_stable,
+            "pressure_steps": self.counters["pressure_steps"],
+            "lcp_iterations": self.counters["lcp_iterations"],
+            "kkt_residual": self.max_kkt_residual,
+        }
+
+    def fronts(self):
+        """Fronts of the current state (packed zone boundary and crowd edge)."""
+        f = self.scene.fronts
+        ref = min((g.density for g in self.scene.crowd.group if g.density > 0), default=0.0)
+        return track_fronts(self.t, self.rho, grid=self.grid, rho_max=self.rho_max, rho_ref=ref,
+                            smoothing=f.smoothing, edge_fraction=f.edge_fraction)
+
+    def output_times(self):
+        run = self.scene.run
+        n = int(math.floor(run.t_end / run.output_every + 1e-9))
+        times = [k * run.output_every for k in range(n + 1)]
+        if run.t_end - times[-1] > 1e-9 * max(1.0, run.t_end):
+            times.append(run.t_end)
+        return times
+
+    def summary(self, wall_seconds):
+        m0 = self.initial_mass
+        return {
+            "model": "continuum",
+            "version": _version(),
+            "scene": self.scene.source,
+            "parameters": self.scene.to_dict(),
+            "grid": {"nx": self.grid.nx, "ny": self.grid.ny, "h": self.grid.h,
+                     "floor_cells": int(self.grid.floor.sum()), "exit_cells": int(self.grid.exit.sum())},
+            "transport": self.transport.__name__,
+            "lcp_solver": getattr(self.lcp_solver, "__name__", str(self.lcp_solver)),
+            "t": self.t,
+            "steps": self.steps,
+            "dt": self.dt_stable,
+            "wall_seconds": wall_seconds,
+            "setup_seconds": self.setup_seconds,
+            "initial_mass": m0,
+            "inside": self.inside,
+            "evacuated": self.evacuated,
+            "mass_error": (self.inside + self.evacuated - m0) / m0 if m0 > 0 else self.inside + self.evacuated,
+            "max_density": self.max_density_seen,
+            "min_density": self.min_density_seen,
+            "max_kkt_residual": self.max_kkt_residual,
+            "evacuation_times": {f"{int(round(lvl * 100))}%": v for lvl, v in self.evacuation_times.items()},
+            "components": self.components(),
+            "counters": dict(self.counters),
+        }
+
+    def run(self, handlers=(), *, progress=False) -> Result:
+        """Run to ``run.t_end``, calling every handler at each output time.
+
+        A handler has ``start(sim)``, ``output(sim, row)`` and ``finish(sim, summary)``.
+        """
+        t_wall = time.perf_counter()
+        rows = []
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=self.scene.run.t_end, unit="s", delay=2.0, disable=None, leave=False,
+                       bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]")
+        def tick(sim):
+            if bar is not None:
+                bar.update(min(sim.t, bar.total) - bar.n)
+
+        with single_threaded_blas():
+            for h in handlers:
+                h.start(self)
+            for t_out in [self.t] + [t for t in self.output_times() if t > self.t + 1e-12]:
+                self.advance_to(t_out, on_step=tick)
+                row = self.row(rows[-1] if rows else None)
+                rows.append(row)
+                for h in handlers:
+                    h.output(self, row)
+        if bar is not None:
+            bar.close()
+        summary = self.summary(time.perf_counter() - t_wall)
+        for h in handlers:
+            h.finish(self, summary)
+        ts = {k: np.array([r[k] for r in rows]) for k in TIMESERIES_COLUMNS}
+        return Result(timeseries=ts, summary=summary, simulation=self)
+
+
+def simulate(scene: Scene, *, out_dir=None, handlers=(), progress=False, **solver_options) -> Result:
+    """Run a scene to its end; with ``out_dir``, write the standard outputs there.
+
+    ``solver_options`` go to :class:`Simulation` (``transport=``, ``lcp_solver=``, ...).
+    """
+    from .output import standard_handlers
+
+    sim = Simulation(scene, **solver_options)
+    hs = list(handlers)
+    if out_dir is not None:
+        hs = standard_handlers(out_dir, scene) + hs
+    return sim.run(hs, progress=progress)
