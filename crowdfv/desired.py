@@ -79,30 +79,55 @@ def geodesic_distance(grid: Grid, *, target, points=(), source=None):
         When a floor cell cannot reach any target.
     """
     import skfmm
+    from scipy.ndimage import distance_transform_edt
 
     h = grid.h
     walk = grid.floor | grid.exit
+    src = source or grid.source
     if not target.any() and not points:
-        raise SceneError(source or grid.source, "desired.targets",
-                         "the scene has no exits and no targets: nobody knows where to walk")
+        raise SceneError(src, "desired.targets", "the scene has no exits and no targets: nobody knows where to walk")
+    mask = ~walk
+
+    # 1. a first march from the cell faces of the targets (and small circles around points)
     phi = np.where(target, -0.5 * h, 0.5 * h)
     for px, py in points:
-        # a small circle around the point: its zero level set is resolved to second order
-        r0 = 0.75 * h
-        phi = np.minimum(phi, np.hypot(grid.xc - px, grid.yc - py) - r0)
-    phi = np.ma.MaskedArray(phi, mask=~walk)
-    D = skfmm.distance(phi, dx=h, order=2)
-    unreached = np.ma.getmaskarray(D) & walk
-    D = np.ma.filled(D.astype(float), np.nan)
-    if points:
-        # back to the distance to the points themselves
-        D = D + 0.75 * h
-    bad = (unreached | ~np.isfinite(D)) & grid.floor
+        phi = np.minimum(phi, np.hypot(grid.xc - px, grid.yc - py) - 0.75 * h)
+    D0 = skfmm.distance(np.ma.MaskedArray(phi, mask=mask), dx=h, order=2)
+    unreached = np.ma.getmaskarray(D0) & walk
+    bad = unreached & grid.floor
     if bad.any():
         j, i = np.argwhere(bad)[0]
-        raise SceneError(source or grid.source, "domain",
+        raise SceneError(src, "domain",
                          f"{int(bad.sum())} floor cell(s) cannot reach any target, e.g. the cell at {grid.cell_at(j, i)}")
+    D0 = np.ma.filled(D0.astype(float), np.inf)
+
+    # 2. corners of targets are point singularities that first-order marching smears by ~h/2;
+    #    restart the march from the offset curve at distance r0, where the exact Euclidean
+    #    distance is known and the curve is smooth (the exact value is trusted where the first
+    #    march agrees with it, i.e. no wall stands between the cell and the target)
+    r0 = 2.0 * h
+    exact = np.full(grid.shape, np.inf)
+    if target.any():
+        _, (tj, ti) = distance_transform_edt(~target, return_indices=True)
+        dx = np.maximum(np.abs(grid.xc - grid.xc[tj, ti]) - 0.5 * h, 0.0)
+        dy = np.maximum(np.abs(grid.yc - grid.yc[tj, ti]) - 0.5 * h, 0.0)
+        exact = np.hypot(dx, dy)
+    for px, py in points:
+        exact = np.minimum(exact, np.hypot(grid.xc - px, grid.yc - py))
+    trusted = walk & (exact < r0 + 2.5 * h) & (np.abs(exact - np.maximum(D0, 0.0)) < h)
+    if trusted.any():
+        phi = np.where(trusted, exact - r0, np.where(D0 > r0, D0 - r0, 0.5 * h))
+        D1 = skfmm.distance(np.ma.MaskedArray(phi, mask=mask), dx=h, order=2)
+        D1 = np.ma.filled(D1.astype(float), np.inf) + r0
+        D = np.where(trusted & (exact <= r0), exact, D1)
+        D = np.where(np.isfinite(D), D, D0)
+    else:
+        D = D0
+    if target.any():  # signed distance inside the targets: -h/2 in their boundary cells
+        D = np.where(target, 0.5 * h - distance_transform_edt(target) * h, D)
     D[~walk] = np.nan
+    if not np.isfinite(D[grid.floor]).all():  # pragma: no cover - guarded by the first march
+        raise SceneError(src, "domain", "the geodesic distance is undefined on some floor cells")
     return D
 
 

@@ -1,0 +1,1110 @@
+"""Exact and semi-exact reference solutions for the hard-congestion crowd model.
+
+Every function here is written from the equations of Maury, Roudneff-Chupin and
+Santambrogio (2010), section 5 ("Illustration: a convergent corridor"), and is
+independent of the finite-volume solver, so that simulations can be compared to it.
+
+Units and scaling
+-----------------
+Densities are in persons/m^2 (persons/m in 1D), lengths in metres, times in seconds.
+The paper works with ``rho_max = 1`` and unit desired speed; a general problem maps to
+it with ``r0 = rho0 / rho_max`` and the scaled time ``speed * t`` (lengths unchanged).
+Masses of the normalised problem are multiplied by ``rho_max`` to give persons.
+
+Contents
+--------
+1D wall
+    :func:`wall_front`, :func:`wall_density`.
+Disk, everyone walks to the centre, no exit
+    :func:`disk_front`, :func:`disk_density`, :func:`disk_cumulative_mass`,
+    :func:`disk_recurrence` (the paper's minimizing-movement recurrence, exact at
+    ``t = k tau``).
+Annulus / wedge with the exit on the inner circle (convergent corridor)
+    :func:`annulus_solution`, :func:`annulus_sector`, :class:`AnnulusSolution`,
+    :func:`packed_ring_emptying_time` (closed form of phase (iii)),
+    :func:`annulus_recurrence` (discrete minimizing movement with exit, the radius
+    ``r_e`` solved from its first-order optimality condition),
+    :func:`logarithmic_mean`, :func:`door_bound_flow`.
+Straight corridor
+    :func:`corridor_evacuated`, :func:`corridor_outflow`.
+Comparison tools
+    :func:`radial_profile`, :func:`radial_w1`, :func:`radial_w1_binned`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+from scipy.special import spence
+
+_PHASE2_METHOD = "Radau"
+
+__all__ = [
+    "AnnulusSolution",
+    "AnnulusRecurrence",
+    "annulus_recurrence",
+    "annulus_sector",
+    "annulus_solution",
+    "corridor_evacuated",
+    "corridor_outflow",
+    "disk_cumulative_mass",
+    "disk_density",
+    "disk_front",
+    "disk_recurrence",
+    "door_bound_flow",
+    "exact_mass_annulus",
+    "exact_mass_disk",
+    "logarithmic_mean",
+    "packed_ring_emptying_time",
+    "radial_profile",
+    "radial_w1",
+    "radial_w1_binned",
+    "wall_density",
+    "wall_front",
+]
+
+
+# ---------------------------------------------------------------------------
+# small helpers
+# ---------------------------------------------------------------------------
+def _ratio(rho0: float, rho_max: float, *, allow_zero: bool = True) -> float:
+    """Return ``r0 = rho0 / rho_max`` after checking ``0 <= rho0 <= rho_max``."""
+    if not rho_max > 0:
+        raise ValueError(f"rho_max must be positive, got {rho_max!r}")
+    if not (0.0 <= rho0 <= rho_max):
+        raise ValueError(f"need 0 <= rho0 <= rho_max, got rho0={rho0!r}, rho_max={rho_max!r}")
+    if not allow_zero and rho0 == 0:
+        raise ValueError("rho0 must be positive here")
+    return float(rho0) / float(rho_max)
+
+
+def _positive(name: str, value: float) -> float:
+    if not value > 0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+    return float(value)
+
+
+def _time(t: Any) -> np.ndarray:
+    t = np.asarray(t, dtype=float)
+    if np.any(t < 0):
+        raise ValueError("times must be >= 0")
+    return t
+
+
+def _xlog_excess(x: np.ndarray | float) -> np.ndarray:
+    """Return ``x / log1p(x) - 1`` accurately, including near ``x = 0`` (value 0)."""
+    x = np.asarray(x, dtype=float)
+    small = np.abs(x) < 1e-3
+    xs = np.where(small, x, 0.0)
+    series = xs * (1 / 2 + xs * (-1 / 12 + xs * (1 / 24 + xs * (-19 / 720 + xs * (3 / 160)))))
+    xl = np.where(small, 1.0, x)
+    direct = xl / np.log1p(xl) - 1.0
+    return np.where(small, series, direct)
+
+
+def _xlog_excess_scalar(x: float) -> float:
+    """Scalar :func:`_xlog_excess` (for ODE right-hand sides)."""
+    if abs(x) < 1e-3:
+        return x * (1 / 2 + x * (-1 / 12 + x * (1 / 24 + x * (-19 / 720 + x * (3 / 160)))))
+    return x / math.log1p(x) - 1.0
+
+
+def logarithmic_mean(a: Any, b: Any) -> np.ndarray:
+    """Logarithmic mean ``(b - a) / ln(b / a)`` of positive numbers (``a`` when ``b = a``).
+
+    In the packed ring ``a < r < b`` of the convergent corridor the radial velocity is
+    ``-c / r`` with ``c = logarithmic_mean(a, b)`` (normalised units), so the outflow
+    through the exit circle is ``2 pi rho_max speed c``.
+
+    Parameters
+    ----------
+    a, b : array_like
+        Positive radii.
+
+    Returns
+    -------
+    numpy.ndarray
+        The logarithmic mean, computed without cancellation when ``b`` is close to ``a``.
+
+    Examples
+    --------
+    >>> print(round(float(logarithmic_mean(1.0, math.e)), 6))
+    1.718282
+    >>> print(float(logarithmic_mean(2.0, 2.0)))
+    2.0
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    return a * (1.0 + _xlog_excess((b - a) / a))
+
+
+def door_bound_flow(*, door_width: float, speed: float = 1.0, rho_max: float = 1.0) -> float:
+    """Upper bound ``door_width * rho_max * speed`` (persons/s) of a naive door-capacity model.
+
+    The hard-congestion model is *not* capped by it: the pressure vanishes on the exit,
+    so its gradient accelerates people through the door (see :class:`AnnulusSolution`,
+    ``outflow_ratio``).
+
+    Examples
+    --------
+    >>> print(round(door_bound_flow(door_width=1.2, speed=1.5, rho_max=4.0), 9))
+    7.2
+    """
+    return float(door_width) * float(rho_max) * float(speed)
+
+
+# ---------------------------------------------------------------------------
+# 1D wall
+# ---------------------------------------------------------------------------
+def wall_front(t: Any, *, rho0: float, speed: float = 1.0, rho_max: float = 1.0,
+               length: float | None = None) -> np.ndarray:
+    """Thickness ``b(t)`` of the packed layer of a 1D crowd walking into a wall.
+
+    The crowd has uniform density ``rho0`` on ``[0, length]`` and walks at ``speed``
+    towards a wall at ``x = length``. Mass conservation ``rho_max b + rho0 (length - b -
+    speed t) = rho0 length`` gives ``b(t) = r0 speed t / (1 - r0)``, ``r0 = rho0/rho_max``,
+    until the rear ``speed t`` meets the layer; then everyone is packed and
+    ``b = r0 length``.
+
+    Parameters
+    ----------
+    t : array_like
+        Times (s), ``>= 0``.
+    rho0 : float
+        Initial density (persons/m), ``0 <= rho0 <= rho_max``; ``rho0 = rho_max`` needs
+        ``length`` (the crowd is packed from the start, ``b = length``).
+    speed : float
+        Desired speed (m/s).
+    rho_max : float
+        Packing density (persons/m).
+    length : float, optional
+        Length of the initially occupied segment; if omitted the layer grows forever.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``b(t)`` in metres, shaped like ``t``.
+
+    Examples
+    --------
+    >>> print(np.round(wall_front([0.0, 1.0, 10.0], rho0=0.5, length=4.0), 6))
+    [0. 1. 2.]
+    >>> print(np.round(wall_front(2.0, rho0=1.0, rho_max=4.0, speed=1.5), 6))
+    1.0
+    """
+    r0 = _ratio(rho0, rho_max)
+    speed = _positive("speed", speed)
+    t = _time(t)
+    if r0 == 1.0:
+        if length is None:
+            raise ValueError("rho0 == rho_max needs a finite length")
+        return np.full_like(t, float(length))
+    b = r0 * speed * t / (1.0 - r0)
+    if length is not None:
+        b = np.minimum(b, r0 * _positive("length", length))
+    return b
+
+
+def wall_density(x: Any, t: float, *, rho0: float, length: float, speed: float = 1.0,
+                 rho_max: float = 1.0) -> np.ndarray:
+    """Exact density of the 1D crowd walking into a wall (see :func:`wall_front`).
+
+    ``0`` on ``[0, speed t)``, ``rho0`` on the free part ``[speed t, length - b)``,
+    ``rho_max`` on ``[length - b, length]``, ``0`` outside ``[0, length]``.
+
+    Parameters
+    ----------
+    x : array_like
+        Positions (m).
+    t : float
+        Time (s).
+    rho0, length, speed, rho_max : float
+        As in :func:`wall_front`.
+
+    Returns
+    -------
+    numpy.ndarray
+        Density (persons/m), shaped like ``x``.
+
+    Examples
+    --------
+    >>> print(wall_density([0.5, 1.5, 3.5], 1.0, rho0=0.5, length=4.0))
+    [0.  0.5 1. ]
+    """
+    x = np.asarray(x, dtype=float)
+    t = float(t)
+    b = float(wall_front(t, rho0=rho0, speed=speed, rho_max=rho_max, length=length))
+    rear = speed * t
+    inside = (x >= 0) & (x <= length)
+    rho = np.where(x >= rear, float(rho0), 0.0)
+    rho = np.where(x >= length - b, float(rho_max), rho)
+    return np.where(inside, rho, 0.0)
+
+
+# ---------------------------------------------------------------------------
+# disk, no exit
+# ---------------------------------------------------------------------------
+def disk_front(t: Any, *, rho0: float, radius: float, speed: float = 1.0,
+               rho_max: float = 1.0) -> np.ndarray:
+    """Radius ``b(t)`` of the packed disk when everyone walks to the centre (no exit).
+
+    Mass conservation ``b^2 - r0 (b + s t)^2 = 0`` gives
+    ``b = sqrt(r0) s t / (1 - sqrt(r0))`` while ``b + s t <= R``, afterwards
+    ``sqrt(r0) R`` (the paper's section 5, case ``a = 0``).
+
+    Parameters
+    ----------
+    t : array_like
+        Times (s).
+    rho0 : float
+        Initial uniform density, ``0 <= rho0 <= rho_max``.
+    radius : float
+        Disk radius ``R`` (m).
+    speed, rho_max : float
+        Desired speed (m/s) and packing density.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``b(t)`` (m), shaped like ``t``.
+
+    Examples
+    --------
+    >>> print(np.round(disk_front([0.0, 1.0, 100.0], rho0=0.25, radius=10.0), 6))
+    [0. 1. 5.]
+    """
+    r0 = _ratio(rho0, rho_max)
+    radius = _positive("radius", radius)
+    speed = _positive("speed", speed)
+    t = _time(t)
+    q = math.sqrt(r0)
+    if q == 1.0:
+        return np.full_like(t, radius)
+    return np.minimum(q * speed * t / (1.0 - q), q * radius)
+
+
+def disk_density(r: Any, t: float, *, rho0: float, radius: float, speed: float = 1.0,
+                 rho_max: float = 1.0) -> np.ndarray:
+    """Exact radial density of the disk problem of :func:`disk_front`.
+
+    ``rho_max`` on ``[0, b)``, ``rho0 (1 + s t / r)`` on ``[b, R - s t]``, ``0`` beyond.
+
+    Examples
+    --------
+    >>> print(np.round(disk_density([0.5, 2.0, 9.5], 1.0, rho0=0.25, radius=10.0), 6))
+    [1.    0.375 0.   ]
+    """
+    r = np.asarray(r, dtype=float)
+    b = float(disk_front(t, rho0=rho0, radius=radius, speed=speed, rho_max=rho_max))
+    st = speed * float(t)
+    rear = radius - st
+    with np.errstate(divide="ignore", invalid="ignore"):
+        free = float(rho0) * (1.0 + st / np.where(r > 0, r, 1.0))
+    rho = np.where((r >= b) & (r <= rear), free, 0.0)
+    rho = np.where((r >= 0) & (r < b), float(rho_max), rho)
+    return rho
+
+
+def exact_mass_disk(*, rho0: float, radius: float) -> float:
+    """Initial number of persons ``pi R^2 rho0`` of the uniform disk.
+
+    Examples
+    --------
+    >>> print(round(exact_mass_disk(rho0=2.0, radius=1.0), 6))
+    6.283185
+    """
+    return math.pi * float(radius) ** 2 * float(rho0)
+
+
+def exact_mass_annulus(*, rho0: float, a: float, radius: float, half_angle: float = math.pi) -> float:
+    """Initial number of persons ``half_angle (R^2 - a^2) rho0`` of the uniform annulus/wedge.
+
+    Examples
+    --------
+    >>> print(round(exact_mass_annulus(rho0=1.0, a=1.0, radius=2.0), 6))
+    9.424778
+    """
+    return float(half_angle) * (float(radius) ** 2 - float(a) ** 2) * float(rho0)
+
+
+def disk_cumulative_mass(r: Any, t: float, *, rho0: float, radius: float, speed: float = 1.0,
+                         rho_max: float = 1.0) -> np.ndarray:
+    """Persons within radius ``r`` at time ``t`` for the disk problem (closed form).
+
+    ``M(r) = pi rho_max min(r,b)^2 + pi rho0 [(rr + s t)^2 - (b + s t)^2]`` with
+    ``rr = clip(r, b, R - s t)``; its differences over bin edges give exact bin masses
+    for :func:`radial_w1_binned`.
+
+    Examples
+    --------
+    >>> m = disk_cumulative_mass([10.0], 3.0, rho0=0.25, radius=10.0)
+    >>> print(np.round(m / exact_mass_disk(rho0=0.25, radius=10.0), 10))
+    [1.]
+    """
+    r = np.asarray(r, dtype=float)
+    b = float(disk_front(t, rho0=rho0, radius=radius, speed=speed, rho_max=rho_max))
+    st = speed * float(t)
+    rear = radius - st
+    rp = np.clip(r, 0.0, b)
+    m = math.pi * rho_max * rp**2
+    if rear > b:
+        rr = np.clip(r, b, rear)
+        m = m + math.pi * rho0 * ((rr + st) ** 2 - (b + st) ** 2)
+    return m
+
+
+def disk_recurrence(k: Any, *, tau: float, rho0: float, radius: float, speed: float = 1.0,
+                    rho_max: float = 1.0) -> np.ndarray:
+    """Packed radius ``b_tau^k`` of the paper's minimizing-movement scheme (disk, no exit).
+
+    Solves, step by step, the quadratic
+    ``(b^k)^2 - r0 (b^k + s k tau)^2 = (b^{k-1})^2 - r0 (b^{k-1} + s (k-1) tau)^2``,
+    ``b^0 = 0``, for its positive root; once the free zone ``[b, R - s k tau]`` would be
+    empty everyone is packed and ``b = sqrt(r0) R``. The paper proves that the scheme is
+    exact at ``t = k tau``; the result equals :func:`disk_front` at those times.
+
+    Parameters
+    ----------
+    k : array_like of int
+        Step indices ``>= 0``.
+    tau : float
+        Time step (s).
+    rho0, radius, speed, rho_max : float
+        As in :func:`disk_front`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``b_tau^k`` (m), shaped like ``k``.
+
+    Examples
+    --------
+    >>> print(np.round(disk_recurrence([0, 10, 20], tau=0.1, rho0=0.25, radius=10.0), 10))
+    [0. 1. 2.]
+    """
+    r0 = _ratio(rho0, rho_max)
+    radius = _positive("radius", radius)
+    tau = _positive("tau", tau)
+    k = np.asarray(k)
+    if np.any(k < 0) or not np.all(np.equal(np.mod(k, 1), 0)):
+        raise ValueError("k must be non-negative integers")
+    kmax = int(np.max(k)) if k.size else 0
+    cap = math.sqrt(r0) * radius
+    if r0 == 1.0:
+        return np.full(k.shape, radius)
+    b = np.zeros(kmax + 1)
+    for j in range(1, kmax + 1):
+        tp, tj = speed * (j - 1) * tau, speed * j * tau
+        bp = b[j - 1]
+        if bp >= cap or bp + tp >= radius:
+            b[j] = cap
+            continue
+        c = bp * bp - r0 * (bp + tp) ** 2  # invariant of the step
+        disc = max(r0 * tj * tj + (1.0 - r0) * c, 0.0)
+        bj = (r0 * tj + math.sqrt(disc)) / (1.0 - r0)
+        b[j] = cap if bj + tj >= radius else bj
+    return b[k.astype(int)]
+
+
+# ---------------------------------------------------------------------------
+# annulus / wedge with exit at r = a
+# ---------------------------------------------------------------------------
+def packed_ring_emptying_time(*, a: float, b: float, speed: float = 1.0) -> float:
+    """Time for a fully packed ring ``[a, b]`` (nobody behind it) to leave through ``r = a``.
+
+    Phase (iii) of the convergent corridor, ``b' = -s (b - a) / (b ln(b/a))``, separates:
+    ``dt = -b ln(b/a) / (s (b - a)) db``. With ``u = b/a`` and scipy's
+    ``spence(u) = int_1^u ln(v)/(1 - v) dv`` the integral is
+
+    ``T(b) = a [u ln u - u + 1 - spence(u)] / s``.
+
+    (Derived here, not in the paper; checked against the ODE in the tests.) For the
+    paper's saturated test case (``rho0 = rho_max``) this is the total evacuation time.
+
+    Examples
+    --------
+    >>> print(round(packed_ring_emptying_time(a=1.0, b=1.0), 12))
+    0.0
+    >>> print(round(packed_ring_emptying_time(a=1.0, b=1.0 + 1e-6), 9))
+    1e-06
+    """
+    a = _positive("a", a)
+    if b < a:
+        raise ValueError("need b >= a")
+    u = float(b) / a
+    return a * (u * math.log(u) - u + 1.0 - float(spence(u))) / _positive("speed", speed)
+
+
+@dataclass(frozen=True, eq=False)
+class AnnulusSolution:
+    """Semi-exact solution of the convergent corridor with exit (paper, section 5).
+
+    Domain ``a <= r <= radius`` (a full annulus, or a wedge ``|theta| <= half_angle``),
+    exit on ``r = a``, ``D(r) = r``, uniform initial density ``rho0``.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Times (s) at which the arrays are given.
+    front : numpy.ndarray
+        Outer radius ``b(t)`` (m) of the packed ring ``[a, b]``; ``a`` when there is none.
+    evacuated : numpy.ndarray
+        Persons ``E(t)`` who left through the exit (whole annulus or wedge).
+    evacuated_fraction : numpy.ndarray
+        ``E(t) / initial_mass``.
+    outflow : numpy.ndarray
+        ``dE/dt`` (persons/s).
+    outflow_ratio : numpy.ndarray
+        ``outflow / door_bound_flow``; above 1 whenever the packed ring exists.
+    t0 : float
+        Congestion onset ``a (1/r0 - 1) / speed`` (``inf`` if the crowd is gone before,
+        i.e. ``r0 <= a/radius``; ``0`` if ``rho0 = rho_max``).
+    t_packed : float
+        Time the rear edge ``radius - speed t`` meets the front (start of phase (iii));
+        ``nan`` without congestion.
+    t_empty : float
+        Time the last person leaves.
+    initial_mass : float
+        Initial number of persons.
+    door_width : float
+        Length ``2 half_angle a`` of the exit arc (m).
+    door_bound_flow : float
+        ``door_width * rho_max * speed`` (persons/s).
+    """
+
+    t: np.ndarray
+    front: np.ndarray
+    evacuated: np.ndarray
+    evacuated_fraction: np.ndarray
+    outflow: np.ndarray
+    outflow_ratio: np.ndarray
+    t0: float
+    t_packed: float
+    t_empty: float
+    initial_mass: float
+    door_width: float
+    door_bound_flow: float
+    rho0: float
+    a: float
+    radius: float
+    speed: float
+    rho_max: float
+    half_angle: float
+    _evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] = field(
+        repr=False, compare=False)
+
+    def at(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return ``(front, evacuated, outflow)`` at other times ``t`` (dense output)."""
+        return self._evaluate(_time(t))
+
+    def density(self, r: Any, t: float) -> np.ndarray:
+        """Exact radial density at time ``t``: ``rho_max`` on ``[a, b)``,
+        ``rho0 (1 + s t / r)`` on ``[b, R - s t]``, ``0`` elsewhere."""
+        r = np.asarray(r, dtype=float)
+        b = float(self.at(float(t))[0])
+        st = self.speed * float(t)
+        rear = self.radius - st
+        free = self.rho0 * (1.0 + st / np.where(r > 0, r, 1.0))
+        rho = np.where((r >= max(b, self.a)) & (r <= rear), free, 0.0)
+        return np.where((r >= self.a) & (r < b), self.rho_max, rho)
+
+    def cumulative_mass(self, r: Any, t: float) -> np.ndarray:
+        """Persons in ``a <= |x| <= r`` at time ``t`` (closed form given ``b(t)``)."""
+        r = np.asarray(r, dtype=float)
+        b = float(self.at(float(t))[0])
+        st = self.speed * float(t)
+        rear = self.radius - st
+        w = self.half_angle
+        rp = np.clip(r, self.a, b)
+        m = w * self.rho_max * (rp**2 - self.a**2)
+        if rear > b:
+            rr = np.clip(r, b, rear)
+            m = m + w * self.rho0 * ((rr + st) ** 2 - (b + st) ** 2)
+        return m
+
+    def mass_balance_residual(self, t: Any = None) -> np.ndarray:
+        """``(remaining + evacuated - initial) / initial`` at ``t`` (default ``self.t``), ~0.
+
+        ``remaining`` is the closed-form mass of the density profile given the integrated
+        front, ``evacuated`` the integrated ``E``: the two are integrated independently.
+        """
+        t = self.t if t is None else _time(t)
+        evac = self.at(t)[1]
+        rem = np.array([float(self.cumulative_mass(self.radius, ti)) for ti in np.ravel(t)])
+        return (rem.reshape(np.shape(t)) + evac - self.initial_mass) / self.initial_mass
+
+
+def annulus_solution(t: Any, *, rho0: float, a: float, radius: float, speed: float = 1.0,
+                     rho_max: float = 1.0, rtol: float = 1e-10,
+                     half_angle: float = math.pi) -> AnnulusSolution:
+    """Convergent corridor with the exit on the inner circle (paper, section 5, ``a > 0``).
+
+    Normalised units (``rho_max = 1``, ``s = 1``, ``r0 = rho0/rho_max``), full annulus:
+
+    (i) ``t < t0 = a (1/r0 - 1)``: free flow, density ``r0 (1 + t/r)`` on ``[a, R - t]``,
+        ``E' = 2 pi r0 (a + t)``, i.e. ``E = pi r0 ((a + t)^2 - a^2)``.
+    (ii) packed ring ``[a, b]`` with free crowd behind: in the ring ``u_r = -c/r``, and
+        ``p(a) = p(b) = 0`` gives ``c = (b - a)/ln(b/a)``; ``E' = 2 pi c``; the front
+        follows the paper's ``b' = Phi(t, b) = (rho_f - c/b)/(1 - rho_f)``,
+        ``rho_f = r0 (1 + t/b)`` (Rankine-Hugoniot).
+    (iii) once ``b >= R - t`` (everyone packed): ``b' = -c/b`` until ``b = a``.
+
+    ``(b, E)`` are integrated together with ``solve_ivp`` (events for the phase switches;
+    Radau in phase (ii), which is stiff near ``t0``: perturbations of ``b`` decay at the rate
+    ``(1/2 + k) / (k (t - t0))``, ``k = (sqrt(1 + 8 r0) - 1)/4``; DOP853 in phase (iii));
+    the mass balance ``(b^2 - a^2) - r0 (b + t)^2 = -r0 a^2 - E/pi`` is a first
+    integral of phase (ii) and is *not* imposed, so it checks the integration. At ``t0``
+    the right-hand side ``Phi`` is 0/0; the integration starts at ``t0 + h`` from the
+    exact initial slope ``b'(t0+) = beta``, the positive root of
+    ``(1 - r0) beta^2 + (1/2 - 2 r0) beta - r0 = 0`` (linearising ``Phi``). If
+    ``rho0 = rho_max`` the crowd is packed from ``t = 0`` (phase (iii) from ``b = R``).
+
+    General units: times are ``t_hat / speed``, masses ``rho_max`` times the normalised
+    ones, and a wedge of half-angle ``alpha`` carries ``alpha/pi`` of everything.
+
+    Parameters
+    ----------
+    t : array_like
+        Times (s) at which to report.
+    rho0 : float
+        Initial uniform density, ``0 < rho0 <= rho_max``.
+    a : float
+        Exit radius (m), ``> 0``.
+    radius : float
+        Outer radius ``R > a`` (m).
+    speed, rho_max : float
+        Desired speed (m/s), packing density (persons/m^2).
+    rtol : float
+        Relative tolerance of ``solve_ivp`` (``atol = 1e-12 R`` for ``b`` and ``1e-12 R^2`` for
+        the normalised ``E``, i.e. 1e-12 for ``R = 1``).
+    half_angle : float
+        Half opening angle ``alpha`` in ``(0, pi]``; ``pi`` is the full annulus.
+
+    Returns
+    -------
+    AnnulusSolution
+
+    Examples
+    --------
+    >>> sol = annulus_solution([0.0, 0.5, 2.0], rho0=0.5, a=0.2, radius=1.0)
+    >>> print(round(sol.t0, 6), np.round(sol.front, 4), np.round(sol.evacuated_fraction, 4))
+    0.2 [0.2    0.5298 0.2   ] [0.     0.4986 1.    ]
+    >>> print(bool(sol.outflow_ratio[1] > 1), round(sol.t_empty, 4))
+    True 0.9336
+    """
+    r0 = _ratio(rho0, rho_max, allow_zero=False)
+    a = _positive("a", a)
+    radius = _positive("radius", radius)
+    speed = _positive("speed", speed)
+    if radius <= a:
+        raise ValueError("need radius > a")
+    if not (0 < half_angle <= math.pi):
+        raise ValueError("half_angle must be in (0, pi]")
+    t = _time(t)
+    R = radius
+    atol = np.array([1e-12 * R, 1e-12 * R * R])  # (b - a, E) in normalised units
+    two_pi = 2.0 * math.pi
+    m0_hat = math.pi * r0 * (R * R - a * a)  # normalised, full annulus
+
+    # ---- phases in scaled time ------------------------------------------------------
+    segments: list[tuple[str, float, float, Any]] = []  # (kind, start, end, payload)
+    if r0 < 1.0:
+        t0 = a * (1.0 / r0 - 1.0)
+    else:
+        t0 = 0.0
+    if r0 < 1.0 and t0 >= R - a:  # the crowd is gone before any congestion
+        t_packed = math.nan
+        t_empty = R - a
+        segments.append(("free", 0.0, t_empty, None))
+        t0_report = math.inf
+    else:
+        t0_report = t0
+        if r0 < 1.0:
+            segments.append(("free", 0.0, t0, None))
+            e_t0 = math.pi * r0 * ((a + t0) ** 2 - a * a)
+            c1 = 1.0 - r0
+            p = 0.5 - 2.0 * r0
+            beta = (-p + math.sqrt(p * p + 4.0 * c1 * r0)) / (2.0 * c1)
+            span = R - a - t0
+            h = min(1e-9 * max(a, 1.0), 1e-3 * span / (1.0 + beta))
+
+            def rhs2(tau: float, y: np.ndarray) -> list[float]:
+                db = y[0]
+                # delta_b >= 0 on the solution; clip trial values of implicit stages
+                exc = _xlog_excess_scalar(max(db / a, -0.5))
+                num = r0 * db + r0 * tau - a * exc  # b (rho_f - c/b)
+                den = c1 * db - r0 * tau  # b (1 - rho_f)
+                return [num / den, two_pi * a * (1.0 + exc)]
+
+            def rear_event(tau: float, y: np.ndarray) -> float:
+                return y[0] + tau - span
+
+            rear_event.terminal = True  # type: ignore[attr-defined]
+            rear_event.direction = 1  # type: ignore[attr-defined]
+            db0 = beta * h
+            e0 = e_t0 + math.pi * (r0 * (db0 + h) * (2 * a + db0 + 2 * t0 + h) - db0 * (2 * a + db0))
+            # delta_b > 0 in phase (ii), so the rear event comes at tau <= span
+            sol2 = solve_ivp(rhs2, (h, span), [db0, e0], method=_PHASE2_METHOD,
+                             rtol=rtol, atol=atol, events=rear_event, dense_output=True,
+                             first_step=h)
+            if sol2.status == -1:
+                raise RuntimeError(f"phase (ii) integration failed: {sol2.message}")
+            if sol2.t_events[0].size:
+                tau_end = float(sol2.t_events[0][0])
+                e_start = float(sol2.y_events[0][0][1])
+            else:  # pragma: no cover - rounding: the event sits at the end point
+                tau_end = float(sol2.t[-1])
+                e_start = float(sol2.y[1, -1])
+            t_packed = t0 + tau_end
+            segments.append(("start", t0, t0 + h, (beta, e_t0, h, sol2)))
+            segments.append(("ii", t0 + h, t_packed, sol2))
+            # on the event manifold b = R - t exactly (when b' is huge, i.e. rho0 -> rho_max,
+            # the event time's round-off would otherwise put b visibly past the rear edge)
+            b_start = R - t_packed
+        else:
+            t_packed = 0.0
+            b_start, e_start = R, 0.0
+
+        def rhs3(tt: float, y: np.ndarray) -> list[float]:
+            db = y[0]
+            exc = _xlog_excess_scalar(max(db / a, -0.5))
+            c = a * (1.0 + exc)
+            return [-c / (a + db), two_pi * c]
+
+        def exit_event(tt: float, y: np.ndarray) -> float:
+            return y[0]
+
+        exit_event.terminal = True  # type: ignore[attr-defined]
+        exit_event.direction = -1  # type: ignore[attr-defined]
+        t_guess = packed_ring_emptying_time(a=a, b=b_start)
+        sol3 = solve_ivp(rhs3, (t_packed, t_packed + 1.5 * t_guess + 1e-3 * a),
+                         [b_start - a, e_start], method="DOP853", rtol=rtol, atol=atol,
+                         events=exit_event, dense_output=True, max_step=0.25 * t_guess + 1e-3 * a)
+        if sol3.status != 1:
+            raise RuntimeError(f"phase (iii) integration failed: {sol3.message}")
+        t_empty = float(sol3.t_events[0][0])
+        segments.append(("iii", t_packed, t_empty, sol3))
+
+    scale_m = rho_max * half_angle / math.pi  # normalised full-annulus mass -> persons
+    door_width = 2.0 * half_angle * a
+    bound = door_bound_flow(door_width=door_width, speed=speed, rho_max=rho_max)
+
+    def evaluate(t_phys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        th = np.asarray(t_phys, dtype=float) * speed
+        flat = np.ravel(th)
+        b = np.full(flat.shape, a)
+        e = np.full(flat.shape, m0_hat)
+        q = np.zeros(flat.shape)
+        done = np.zeros(flat.shape, dtype=bool)
+        for kind, s0, s1, pay in segments:
+            sel = (~done) & (flat <= s1)
+            if not np.any(sel):
+                continue
+            ts = flat[sel]
+            if kind == "free":
+                e[sel] = math.pi * r0 * ((a + ts) ** 2 - a * a)
+                q[sel] = two_pi * r0 * (a + ts)
+            elif kind == "start":
+                beta, e_t0, _, _ = pay
+                tau = ts - t0
+                db = beta * tau
+                b[sel] = a + db
+                e[sel] = e_t0 + math.pi * (r0 * (db + tau) * (2 * a + db + 2 * t0 + tau)
+                                           - db * (2 * a + db))
+                q[sel] = two_pi * logarithmic_mean(a, a + db)
+            else:
+                ys = pay.sol(ts - t0) if kind == "ii" else pay.sol(ts)
+                db = np.maximum(ys[0], 0.0)
+                b[sel] = a + db
+                e[sel] = ys[1]
+                q[sel] = two_pi * logarithmic_mean(a, a + db)
+            done |= sel
+        if r0 == 1.0:
+            b[flat == 0.0] = R
+        e = np.minimum(e, m0_hat)
+        shape = th.shape
+        return (b.reshape(shape), (scale_m * e).reshape(shape),
+                (scale_m * speed * q).reshape(shape))
+
+    front, evac, outflow = evaluate(t)
+    m0 = scale_m * m0_hat
+    return AnnulusSolution(
+        t=t, front=front, evacuated=evac, evacuated_fraction=evac / m0, outflow=outflow,
+        outflow_ratio=outflow / bound, t0=t0_report / speed, t_packed=t_packed / speed,
+        t_empty=t_empty / speed, initial_mass=m0, door_width=door_width,
+        door_bound_flow=bound, rho0=float(rho0), a=a, radius=R, speed=speed,
+        rho_max=float(rho_max), half_angle=float(half_angle), _evaluate=evaluate)
+
+
+def annulus_sector(t: Any, *, rho0: float, a: float, radius: float, half_angle: float,
+                   speed: float = 1.0, rho_max: float = 1.0, rtol: float = 1e-10) -> AnnulusSolution:
+    """Wedge (funnel) ``a <= r <= radius``, ``|theta| <= half_angle``, exit arc at ``r = a``.
+
+    Same solution as :func:`annulus_solution`; masses and flows carry ``half_angle/pi``.
+
+    Examples
+    --------
+    >>> w = annulus_sector([0.5], rho0=0.5, a=0.2, radius=1.0, half_angle=math.pi / 4)
+    >>> full = annulus_solution([0.5], rho0=0.5, a=0.2, radius=1.0)
+    >>> print(round(float(w.evacuated[0] / full.evacuated[0]), 12), round(w.door_width, 6))
+    0.25 0.314159
+    """
+    return annulus_solution(t, rho0=rho0, a=a, radius=radius, speed=speed, rho_max=rho_max,
+                            rtol=rtol, half_angle=half_angle)
+
+
+# ---------------------------------------------------------------------------
+# discrete minimizing movement with exit (the paper's r_e recurrence)
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class AnnulusRecurrence:
+    """Steps of the discrete minimizing-movement scheme with exit (see :func:`annulus_recurrence`).
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        ``k tau`` (s), ``k = 0..n``.
+    front : numpy.ndarray
+        ``b_tau^k`` (m).
+    exit_radius : numpy.ndarray
+        ``r_e`` of the step ending at ``k`` (``nan`` at ``k = 0``): the people in
+        ``[a, r_e]`` at step ``k - 1`` leave at step ``k``.
+    evacuated : numpy.ndarray
+        Persons evacuated after ``k`` steps (whole annulus or wedge).
+    """
+
+    t: np.ndarray
+    front: np.ndarray
+    exit_radius: np.ndarray
+    evacuated: np.ndarray
+
+
+def _gl(n: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    x, w = np.polynomial.legendre.leggauss(n)
+    return x, w
+
+
+def annulus_recurrence(n: int, *, tau: float, rho0: float, a: float, radius: float,
+                       speed: float = 1.0, rho_max: float = 1.0,
+                       half_angle: float = math.pi) -> AnnulusRecurrence:
+    """Discrete minimizing-movement scheme of the convergent corridor with exit.
+
+    The paper (section 5) states the structure of ``rho_tau^k`` (packed ring ``[a, b^k)``,
+    free ``r0 (1 + k tau / r)`` on ``[b^k, R - k tau)``) and the mass recurrence
+    ``(b^k)^2 - a^2 - r0 (b^k + k tau)^2 = (b^{k-1})^2 - r_e^2 - r0 (b^{k-1} + (k-1) tau)^2``
+    but leaves ``r_e`` "the minimum of an integral expression". Here (normalised units)
+    the radial map of one step is: ``[a, r_e] -> a`` (exit), ``[r_e, r_c]`` -> the packed
+    ring by the monotone (area-preserving) map ``t(r)^2 = a^2 + M(r) - M(r_e)``
+    (``M(r) = int_a^r 2 rho s ds``), ``r -> r - tau`` beyond ``r_c``, with continuity
+    ``t(r_c) = r_c - tau = b^k``. Differentiating the step cost
+    ``int (D(t(r)) + |r - t(r)|^2/(2 tau)) rho r dr`` with respect to ``r_e`` (the
+    boundary terms cancel because ``t(r_e) = a`` and ``t(r_c) = r_c - tau``) gives the
+    first-order condition
+
+    ``I(r_e) = int_{r_e}^{r_c} (1 - (r - t(r))/tau) rho(r) r / t(r) dr = 0``,
+
+    the discrete counterpart of ``int_a^b p'(r) dr = 0``, solved with ``brentq``. This
+    derivation is ours (not in the paper); the tests check that ``b_tau`` converges to the
+    continuous front with order about 1, as the paper reports for ``rho0 = 1``.
+
+    Parameters
+    ----------
+    n : int
+        Number of steps.
+    tau : float
+        Time step (s).
+    rho0, a, radius, speed, rho_max, half_angle : float
+        As in :func:`annulus_solution`.
+
+    Returns
+    -------
+    AnnulusRecurrence
+
+    Examples
+    --------
+    >>> rec = annulus_recurrence(20, tau=0.05, rho0=1.0, a=1.0, radius=2.0)
+    >>> sol = annulus_solution([1.0], rho0=1.0, a=1.0, radius=2.0)
+    >>> print(bool(abs(rec.front[-1] - sol.front[0]) < 0.02))
+    True
+    """
+    r0 = _ratio(rho0, rho_max, allow_zero=False)
+    a = _positive("a", a)
+    R = _positive("radius", radius)
+    tau_h = _positive("tau", tau) * _positive("speed", speed)  # scaled step length
+    if R <= a:
+        raise ValueError("need radius > a")
+    xg, wg = _gl(24)
+
+    b_arr = np.empty(n + 1)
+    re_arr = np.full(n + 1, math.nan)
+    e_arr = np.zeros(n + 1)
+    b = a if r0 < 1.0 else R
+    b_arr[0] = b
+    e_hat = 0.0
+    for k in range(1, n + 1):
+        tp = (k - 1) * tau_h  # time of the previous step (scaled)
+        rear = R - tp  # free crowd on [b, rear) at step k-1
+
+        def mass(r: float, b: float = b, tp: float = tp, rear: float = rear) -> float:
+            """M(r) = int_a^r 2 rho s ds at step k-1 (normalised, /pi)."""
+            if r <= b:
+                return r * r - a * a
+            m = b * b - a * a
+            if rear > b:
+                rr = min(r, rear)
+                m += r0 * ((rr + tp) ** 2 - (b + tp) ** 2)
+            return m
+
+        total = mass(max(rear, b))
+        if total <= 0.0:
+            b_arr[k:] = a
+            e_arr[k:] = e_hat
+            break
+        # free step feasible? (no packed ring and the shifted density stays <= 1 at r = a)
+        if b <= a and r0 * (1.0 + k * tau_h / a) <= 1.0:
+            r_e = min(a + tau_h, rear)
+            e_hat += mass(r_e)
+            b_arr[k], re_arr[k], e_arr[k] = a, r_e, e_hat
+            continue
+
+        def rho_at(r: np.ndarray, b: float = b, tp: float = tp) -> np.ndarray:
+            return np.where(r < b, 1.0, r0 * (1.0 + tp / r))
+
+        def r_c_of(r_e: float, b: float = b, rear: float = rear, tp: float = tp) -> float:
+            """Rear ``r_c`` of the pre-image of the packed ring (``r_e`` if there is none).
+
+            ``phi(r) = t(r)^2 - (r - tau)^2`` increases on the packed part and is concave on
+            the free part; ``r_c`` is its last zero (``t(r_c) = r_c - tau``), or the rear edge.
+            """
+            base = a * a - mass(r_e)
+            top = max(rear, b)
+
+            def phi(r: float) -> float:
+                return base + mass(r) - (r - tau_h) ** 2
+
+            s = max(r_e, b)
+            if top <= s:
+                return max(top, r_e)
+            if phi(top) >= 0.0:
+                return top
+            r_star = (r0 * tp + tau_h) / (1.0 - r0) if r0 < 1.0 else top
+            r_max = min(max(r_star, s), top)
+            if phi(r_max) <= 0.0:
+                return s  # ring detached from the free crowd (or no ring: s == r_e)
+            return brentq(phi, r_max, top, xtol=1e-15, rtol=1e-15)
+
+        def cond(r_e: float) -> float:
+            """``I(r_e)``; a tiny negative number when no packed ring forms (too many exit)."""
+            r_c = r_c_of(r_e)
+            if r_c <= r_e:
+                return -1e-300
+            base = a * a - mass(r_e)
+            pieces = [(r_e, min(b, r_c)), (max(r_e, b), r_c)]
+            s = 0.0
+            for lo, hi in pieces:
+                if hi <= lo:
+                    continue
+                r = 0.5 * (hi - lo) * xg + 0.5 * (hi + lo)
+                mm = np.array([mass(float(ri)) for ri in r])
+                tt = np.sqrt(np.maximum(base + mm, a * a))
+                s += 0.5 * (hi - lo) * float(np.sum(wg * (1.0 - (r - tt) / tau_h) * rho_at(r) * r / tt))
+            return s
+
+        lo = a + tau_h
+        hi_max = max(rear, b)
+        if lo >= hi_max:
+            r_e = hi_max
+        else:
+            hi = min(a + 2.0 * tau_h, hi_max)
+            while cond(hi) > 0.0 and hi < hi_max:
+                hi = min(a + 2.0 * (hi - a), hi_max)
+            if cond(hi) > 0.0:
+                r_e = hi_max
+            elif cond(lo) <= 0.0:
+                r_e = lo
+            else:
+                r_e = brentq(cond, lo, hi, xtol=1e-14, rtol=1e-15)
+        if r_e >= hi_max:
+            e_hat += total
+            b_arr[k:] = a
+            re_arr[k] = r_e
+            e_arr[k:] = e_hat
+            break
+        r_c = r_c_of(r_e)
+        b_new = math.sqrt(max(a * a + mass(r_c) - mass(r_e), a * a))
+        e_hat += mass(r_e)
+        b = b_new
+        b_arr[k], re_arr[k], e_arr[k] = b, r_e, e_hat
+    scale_m = rho_max * half_angle / math.pi
+    t = np.arange(n + 1) * tau
+    return AnnulusRecurrence(t=t, front=b_arr, exit_radius=re_arr, evacuated=scale_m * math.pi * e_arr)
+
+
+# ---------------------------------------------------------------------------
+# straight corridor
+# ---------------------------------------------------------------------------
+def _corridor_check(rho0: float, x_start: float, x_end: float, exit_x: float,
+                    rho_max: float, speed: float) -> None:
+    _ratio(rho0, rho_max)
+    _positive("speed", speed)
+    if not x_start < x_end <= exit_x:
+        raise ValueError("need x_start < x_end <= exit_x")
+
+
+def corridor_evacuated(t: Any, *, rho0: float, x_start: float, x_end: float, exit_x: float,
+                       width: float, speed: float = 1.0, rho_max: float = 1.0) -> np.ndarray:
+    """Persons ``E(t)`` through the exit of a straight corridor (rigid block, no congestion).
+
+    A block of uniform density ``rho0 <= rho_max`` on ``[x_start, x_end]`` walks at
+    ``speed`` towards the exit at ``exit_x >= x_end``; in 1D nothing is compressed, so
+    ``E(t) = width rho0 clip(speed t - (exit_x - x_end), 0, x_end - x_start)``.
+
+    Examples
+    --------
+    >>> print(corridor_evacuated([0.0, 1.0, 2.0, 9.0], rho0=2.0, x_start=0.0, x_end=2.0,
+    ...                          exit_x=3.0, width=1.5, rho_max=4.0))
+    [0. 0. 3. 6.]
+    """
+    _corridor_check(rho0, x_start, x_end, exit_x, rho_max, speed)
+    t = _time(t)
+    passed = np.clip(speed * t - (exit_x - x_end), 0.0, x_end - x_start)
+    return float(width) * float(rho0) * passed
+
+
+def corridor_outflow(t: Any, *, rho0: float, x_start: float, x_end: float, exit_x: float,
+                     width: float, speed: float = 1.0, rho_max: float = 1.0) -> np.ndarray:
+    """Outflow ``dE/dt`` (persons/s): ``width rho0 speed`` while the block passes, else 0.
+
+    Examples
+    --------
+    >>> print(corridor_outflow([0.5, 1.5, 3.5], rho0=2.0, x_start=0.0, x_end=2.0,
+    ...                        exit_x=3.0, width=1.5, rho_max=4.0))
+    [0. 3. 0.]
+    """
+    _corridor_check(rho0, x_start, x_end, exit_x, rho_max, speed)
+    t = _time(t)
+    t_in = (exit_x - x_end) / speed
+    t_out = (exit_x - x_start) / speed
+    return np.where((t >= t_in) & (t < t_out), float(width) * float(rho0) * speed, 0.0)
+
+
+# ---------------------------------------------------------------------------
+# radial comparison tools
+# ---------------------------------------------------------------------------
+def radial_profile(x: Any, y: Any, rho: Any, *, center: tuple[float, float], edges: Any,
+                   cell_area: Any) -> np.ndarray:
+    """Bin a 2D cell field into the mass of each radial bin ``edges[i] <= r < edges[i+1]``.
+
+    Each cell is assigned whole to the bin of its centre (an error of order one cell
+    width in the radial CDF).
+
+    Parameters
+    ----------
+    x, y : array_like
+        Cell-centre coordinates (m), any shape.
+    rho : array_like
+        Cell densities (persons/m^2), same shape.
+    center : (float, float)
+        Centre of the radial coordinate.
+    edges : array_like
+        Increasing bin edges (m).
+    cell_area : float or array_like
+        Cell areas (m^2).
+
+    Returns
+    -------
+    numpy.ndarray
+        Persons per bin, length ``len(edges) - 1``.
+
+    Examples
+    --------
+    >>> xs, ys = np.meshgrid(np.arange(-0.95, 1.0, 0.1), np.arange(-0.95, 1.0, 0.1))
+    >>> m = radial_profile(xs, ys, np.ones_like(xs), center=(0.0, 0.0),
+    ...                    edges=[0.0, 0.5, 10.0], cell_area=0.01)
+    >>> print(np.round(m, 2))
+    [0.8 3.2]
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    rho = np.asarray(rho, dtype=float)
+    r = np.hypot(x - center[0], y - center[1])
+    mass = rho * np.broadcast_to(np.asarray(cell_area, dtype=float), rho.shape)
+    hist, _ = np.histogram(r.ravel(), bins=np.asarray(edges, dtype=float), weights=mass.ravel())
+    return hist
+
+
+def radial_w1(r_a: Any, m_a: Any, r_b: Any, m_b: Any, *, normalize: bool = False) -> float:
+    """Wasserstein-1 distance between two radially symmetric distributions (radial atoms).
+
+    The distributions put masses ``m_a`` on the circles ``r_a`` and ``m_b`` on ``r_b``.
+    For radially symmetric measures the planar W1 equals the 1D W1 of the radial
+    marginals (``|x - y| >= ||x| - |y||``, and the radial map attains it), so it is
+    ``int |F_a(r) - F_b(r)| dr`` with the radial CDFs ``F``, computed exactly here.
+
+    If the total masses differ (and ``normalize`` is False) the same integral is returned
+    over ``[min r, max r]``: the W1 cost when the mass defect is put at the largest radius.
+    The result is in persons x metres; divide by the mass for a length. With
+    ``normalize=True`` both are scaled to unit mass first (result in metres).
+
+    Examples
+    --------
+    >>> print(round(radial_w1([1.0, 2.0], [1.0, 1.0], [1.5, 2.5], [1.0, 1.0]), 12))
+    1.0
+    >>> print(round(radial_w1([1.0], [3.0], [1.0], [3.0]), 12))
+    0.0
+    """
+    r_a = np.ravel(np.asarray(r_a, dtype=float))
+    r_b = np.ravel(np.asarray(r_b, dtype=float))
+    m_a = np.ravel(np.asarray(m_a, dtype=float))
+    m_b = np.ravel(np.asarray(m_b, dtype=float))
+    if r_a.shape != m_a.shape or r_b.shape != m_b.shape:
+        raise ValueError("radii and masses must have matching shapes")
+    if normalize:
+        m_a = m_a / m_a.sum()
+        m_b = m_b / m_b.sum()
+    r = np.concatenate([r_a, r_b])
+    m = np.concatenate([m_a, -m_b])
+    order = np.argsort(r, kind="stable")
+    r, m = r[order], m[order]
+    diff = np.cumsum(m)[:-1]  # F_a - F_b on [r_i, r_{i+1})
+    return float(np.sum(np.abs(diff) * np.diff(r)))
+
+
+def radial_w1_binned(edges: Any, m_a: Any, m_b: Any, *, normalize: bool = False) -> float:
+    """Wasserstein-1 distance between two radial mass histograms on common bin edges.
+
+    The CDFs are taken piecewise linear in ``r`` inside each bin (mass spread uniformly in
+    ``r``); ``int |F_a - F_b| dr`` is then integrated exactly (sign changes inside a bin
+    included). Use with :func:`radial_profile` for a simulation and with differences of a
+    closed-form cumulative mass (e.g. :func:`disk_cumulative_mass`,
+    :meth:`AnnulusSolution.cumulative_mass`) for the exact solution.
+
+    Examples
+    --------
+    >>> edges = np.arange(0.0, 5.0)
+    >>> print(round(radial_w1_binned(edges, [1, 0, 0, 0], [0, 1, 0, 0]), 12))
+    1.0
+    >>> print(round(radial_w1_binned(edges, [1, 1, 0, 0], [1, 1, 0, 0]), 12))
+    0.0
+    """
+    edges = np.asarray(edges, dtype=float)
+    m_a = np.asarray(m_a, dtype=float)
+    m_b = np.asarray(m_b, dtype=float)
+    if m_a.shape != (edges.size - 1,) or m_b.shape != m_a.shape:
+        raise ValueError("need len(m) == len(edges) - 1")
+    if normalize:
+        m_a = m_a / m_a.sum()
+        m_b = m_b / m_b.sum()
+    d = np.concatenate([[0.0], np.cumsum(m_a - m_b)])  # F_a - F_b at the edges
+    d0, d1 = d[:-1], d[1:]
+    h = np.diff(edges)
+    same = d0 * d1 >= 0
+    area_same = 0.5 * h * (np.abs(d0) + np.abs(d1))
+    denom = np.where(same, 1.0, np.abs(d0) + np.abs(d1))
+    area_cross = 0.5 * h * (d0 * d0 + d1 * d1) / denom
+    return float(np.sum(np.where(same, area_same, area_cross)))

@@ -1,0 +1,114 @@
+"""The LCP projection: KKT conditions, uniqueness, mass balance, warm starts, closed rooms."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from crowdfv import congestion as cg
+from crowdfv.grid import Grid
+
+
+def _random_grid(rng, ny, nx, *, exits=True, holes=0.15):
+    floor = rng.uniform(size=(ny, nx)) > holes
+    ex = np.zeros_like(floor)
+    if exits:
+        ex[rng.integers(ny), nx - 1] = True
+        ex[0, rng.integers(nx)] = True
+    floor &= ~ex
+    return Grid.from_masks(floor, ex, h=0.5)
+
+
+def _check_projection(op, rs, res, rho_max):
+    z, w = res.z, res.w
+    tol = 1e-10 * rho_max
+    assert res.converged
+    assert z.min() >= 0.0
+    assert w.min() >= -tol
+    assert np.max(np.abs(np.minimum(z, w))) <= tol
+    new = rs + op.apply(z)
+    np.testing.assert_allclose(new, rho_max - (op.L @ z + (rho_max - rs)) + 0.0, atol=1e-12)
+    assert new.max() <= rho_max * (1 + 1e-10)
+    assert new.min() >= -1e-12
+    # what the floor lost went out through exit faces
+    lost = rs.sum() - new.sum()
+    np.testing.assert_allclose(lost, np.dot(op.exit_faces, z), atol=1e-10 * max(1.0, rs.sum()))
+    return new
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), ny=st.integers(2, 14), nx=st.integers(2, 14),
+       rho_max=st.sampled_from([1.0, 5.0, 6.25]), fill=st.floats(0.0, 1.6))
+def test_active_set_solves_the_lcp_on_random_floors(seed, ny, nx, rho_max, fill):
+    rng = np.random.default_rng(seed)
+    g = _random_grid(rng, ny, nx)
+    op = cg.CongestionOperator.from_grid(g)
+    rs = rng.uniform(0.0, fill, op.n) * rho_max
+    # closed floor components cannot hold more than rho_max per cell: keep the data feasible there
+    for comp in op.closed:
+        total = rs[comp].sum()
+        if total > rho_max * comp.size:
+            rs[comp] *= rho_max * comp.size / total * (1 - 1e-9)
+    prob = op.problem(rs, rho_max=rho_max)
+    res = cg.active_set(prob)
+    new = _check_projection(op, rs, res, rho_max)
+    # same projection from the slow always-convergent method, and from a warm start
+    ref = cg.policy_iteration(prob)
+    np.testing.assert_allclose(rs + op.apply(ref.z), new, atol=1e-9 * rho_max)
+    warm = cg.active_set(prob, z0=res.z * rng.uniform(0.5, 1.5, res.z.size))
+    np.testing.assert_allclose(rs + op.apply(warm.z), new, atol=1e-9 * rho_max)
+
+
+def test_nothing_over_full_means_no_pressure():
+    g = _random_grid(np.random.default_rng(1), 6, 6)
+    op = cg.CongestionOperator.from_grid(g)
+    res = cg.active_set(op.problem(np.full(op.n, 0.7), rho_max=1.0))
+    assert res.iterations == 0 and not res.z.any()
+
+
+def test_fully_packed_closed_room_stays_packed():
+    floor = np.ones((5, 7), bool)
+    g = Grid.from_masks(floor, np.zeros_like(floor), h=1.0)
+    op = cg.CongestionOperator.from_grid(g)
+    assert len(op.closed) == 1
+    rng = np.random.default_rng(3)
+    rs = 1.0 + rng.normal(0, 0.05, op.n)
+    rs *= op.n / rs.sum()  # exactly full on average
+    res = cg.active_set(op.problem(rs, rho_max=1.0))
+    new = rs + op.apply(res.z)
+    assert res.converged
+    np.testing.assert_allclose(new, 1.0, atol=1e-10)
+
+
+def test_one_cell_corridor_to_an_exit_pushes_the_excess_out():
+    floor = np.ones((1, 5), bool)
+    ex = np.zeros_like(floor)
+    ex[0, 4] = True
+    floor[0, 4] = False
+    g = Grid.from_masks(floor, ex, h=1.0)
+    op = cg.CongestionOperator.from_grid(g)
+    rs = np.array([1.0, 1.0, 1.0, 1.3])
+    res = cg.active_set(op.problem(rs, rho_max=1.0))
+    new = rs + op.apply(res.z)
+    np.testing.assert_allclose(new, [1.0, 1.0, 1.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(np.dot(op.exit_faces, res.z), 0.3, atol=1e-12)
+
+
+@pytest.mark.parametrize("inner", [cg.direct_inner, cg.amg_inner, cg.auto_inner])
+def test_inner_solvers_agree(inner):
+    rng = np.random.default_rng(7)
+    g = _random_grid(rng, 90, 90, holes=0.02)
+    op = cg.CongestionOperator.from_grid(g)
+    rs = np.clip(rng.normal(1.0, 0.3, op.n), 0, None)
+    prob = op.problem(rs, rho_max=1.0)
+    res = cg.active_set(prob, inner=inner)
+    _check_projection(op, rs, res, 1.0)
+    assert res.active > cg.AMG_ROWS  # the AMG branch of auto_inner is exercised
+
+
+def test_iteration_cap_reports_non_convergence():
+    rng = np.random.default_rng(5)
+    g = _random_grid(rng, 20, 20, holes=0.0)
+    op = cg.CongestionOperator.from_grid(g)
+    rs = np.clip(rng.normal(1.0, 0.5, op.n), 0, None)
+    res = cg.active_set(op.problem(rs, rho_max=1.0), max_iter=1)
+    assert not res.converged
