@@ -24,9 +24,10 @@ An *LCP solver* is a plain function::
 
 and an *inner solver* (the linear solves of the active-set method)::
 
-    inner(M, b, x0, *, rows) -> (x, iterations)
+    inner(M, b, x0, *, rows, atol) -> (x, iterations)
 
-with ``M`` the operator restricted to the active floor rows ``rows``.
+with ``M`` the operator restricted to the active floor rows ``rows`` and
+``atol`` the residual (2-norm, density units) it must reach.
 
 Examples
 --------
@@ -74,8 +75,9 @@ class LCPProblem:
     c: np.ndarray
     #: rows of floor components with no exit (M is singular there)
     closed: tuple = ()
-    #: absolute tolerance on w (density units): the active-set threshold
-    tol: float = 1e-12
+    #: absolute tolerance on w (density units): the active-set threshold; the KKT
+    #: residual of a converged solution is at most 10 tol
+    tol: float = 1e-11
     #: red-black colouring of the rows (grid parity), for the projected Gauss-Seidel predictor
     red: np.ndarray | None = None
 
@@ -181,16 +183,16 @@ class CongestionOperator:
         """Density change of the floor cells, ``-L z``."""
         return -(self.L @ z)
 
-    def problem(self, rho_star_floor, *, rho_max, tol=1e-12) -> LCPProblem:
+    def problem(self, rho_star_floor, *, rho_max, tol=1e-11) -> LCPProblem:
         return LCPProblem(M=self.L, c=rho_max - rho_star_floor, closed=self.closed, tol=tol * rho_max,
                           red=self.red)
 
 
 # ---------------------------------------------------------------------------
-# inner linear solvers: inner(M, b, x0, *, rows) -> (x, iterations)
+# inner linear solvers: inner(M, b, x0, *, rows, atol) -> (x, iterations)
 # M is the operator restricted to the active rows ``rows`` (sorted floor rows).
 # ---------------------------------------------------------------------------
-def direct_inner(M, b, x0=None, *, rows=None):
+def direct_inner(M, b, x0=None, *, rows=None, atol=None):
     """Sparse LU (SuperLU): exact to round-off, cost grows fast with the size."""
     from scipy.sparse.linalg import splu
 
@@ -199,14 +201,15 @@ def direct_inner(M, b, x0=None, *, rows=None):
     return splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(b), 1
 
 
-def amg_inner(M, b, x0=None, *, rows=None, rtol=1e-11):
-    """A fresh Ruge-Stuben AMG hierarchy (pyamg) and CG, warm-started from ``x0``."""
+def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13):
+    """A fresh Ruge-Stuben AMG hierarchy (pyamg) and CG, warm-started from ``x0``, to ``|r|_2 <= atol``."""
     import pyamg
 
     if M.shape[0] == 0:
         return np.zeros(0), 0
     ml = pyamg.ruge_stuben_solver(M.tocsr(), max_coarse=20)
     res = []
+    rtol = max(atol / max(float(np.linalg.norm(b)), 1e-300), 1e-15)
     x = ml.solve(b, x0=x0, tol=rtol, accel="cg", maxiter=200, residuals=res)
     return x, len(res)
 
@@ -216,11 +219,11 @@ def amg_inner(M, b, x0=None, *, rows=None, rtol=1e-11):
 AMG_ROWS = 3000
 
 
-def auto_inner(M, b, x0=None, *, rows=None):
+def auto_inner(M, b, x0=None, *, rows=None, atol=1e-13):
     """Direct solves for small systems, a fresh AMG hierarchy and CG above :data:`AMG_ROWS` rows."""
     if M.shape[0] <= AMG_ROWS:
         return direct_inner(M, b, x0)
-    return amg_inner(M, b, x0)
+    return amg_inner(M, b, x0, atol=atol)
 
 
 # ---------------------------------------------------------------------------
@@ -234,14 +237,14 @@ def _pin_closed(active, c, closed):
     return active
 
 
-def _solve_on(M, c, active, inner, z_guess):
+def _solve_on(M, c, active, inner, z_guess, atol):
     z = np.zeros(c.size)
     idx = np.flatnonzero(active)
     its = 0
     if idx.size:
         sub = M[idx][:, idx]
         x0 = None if z_guess is None else z_guess[idx]
-        z[idx], its = inner(sub, -c[idx], x0, rows=idx)
+        z[idx], its = inner(sub, -c[idx], x0, rows=idx, atol=atol)
     return z, its
 
 
@@ -283,7 +286,7 @@ def predict(problem: LCPProblem, z0, *, sweeps=2, width=2):
 def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, sweeps=2) -> LCPResult:
     """Primal-dual active set (semismooth Newton on ``min(z, w) = 0``), warm-started.
 
-    The active set of the next iteration is ``{z - w > tol}``; on an M-matrix
+    The active set of the next iteration is ``{diag(M) z - w > tol}``; on an M-matrix
     this is Howard's policy iteration and converges in finitely many steps,
     monotonically from any start; in practice 1-3 iterations, independent of
     the grid. ``z0`` (the previous step's solution) gives the initial set,
@@ -292,17 +295,19 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
     """
     t0 = time.perf_counter()
     M, c, tol = problem.M, problem.c, problem.tol
+    d = M.diagonal()  # z scaled by the diagonal is a density, like w: one tolerance for both
     if z0 is None or z0.shape != c.shape:
         active = c < -tol
         z_guess = None
     else:
         z0 = predict(problem, z0, sweeps=sweeps)
-        active = (z0 - (c + M @ z0)) > tol
+        active = (d * z0 - (c + M @ z0)) > tol
         z_guess = z0
     z = np.zeros(c.size)
     w = c.copy()
     inner_its = 0
     history = []
+    seen = set()
     converged = False
     it = 0
     if not active.any() and np.all(c >= -tol):
@@ -310,24 +315,25 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
     else:
         for it in range(1, max_iter + 1):
             active = _pin_closed(active, c, problem.closed)
-            z, its = _solve_on(M, c, active, inner, z_guess)
+            z, its = _solve_on(M, c, active, inner, z_guess, 0.5 * tol)
             inner_its += its
-            w = c + M @ z
-            w[active] = 0.0  # the solved equations, exactly
-            new = (z - w) > tol
+            w = c + M @ z  # ~0 on the active rows, to the inner solver's accuracy
+            new = (d * z - w) > tol
             history.append(int(active.sum()))
-            if np.array_equal(new, active):
-                converged = True
-                break
             # a closed component whose pinned cell wants back in: keep the pin
             new = _pin_closed(new, c, problem.closed)
             if np.array_equal(new, active):
                 converged = True
                 break
+            key = hash(new.tobytes())
+            if key in seen:  # a cycle of sets (ties at the tolerance): stop, the residual decides
+                converged = True
+                break
+            seen.add(key)
             active = new
             z_guess = z
     res = kkt_residual(z, w)
-    converged = converged and res <= 10 * tol + 1e-14
+    converged = converged and res <= 10 * tol
     return LCPResult(z=z, w=w, converged=converged, iterations=it, inner_iterations=inner_its,
                      residual=res, active=int(active.sum()), method="active_set",
                      seconds=time.perf_counter() - t0, history=tuple(history))

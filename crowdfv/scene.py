@@ -385,7 +385,9 @@ class _Parser:
             allowed = set(_SHAPE_KEYS) | ({extra} if extra and extra != "point" else set())
             for name in table:
                 if name not in allowed:
-                    self.fail(f"{k}.{name}", "unknown key" + _closest(name, allowed))
+                    shapes = ", ".join(_SHAPE_KEYS if extra == "point" else _SHAPE_KEYS[:3])
+                    self.fail(f"{k}.{name}", "unknown key" + (_closest(name, allowed)
+                                                             or f" (a shape is one of {shapes})"))
             shape = self.shape(table, k, allow_point=(extra == "point"))
             x0, y0, x1, y1 = shape.bbox
             if bounds is not None and (x1 < bounds[0] or x0 > bounds[2] or y1 < bounds[1] or y0 > bounds[3]):

@@ -229,7 +229,7 @@ class Simulation:
     # one step
     # ------------------------------------------------------------------
     def _attempt(self, dt):
-        """One transport + projection step of size dt; None when the bounds fail."""
+        """One transport + projection step of size dt: ``(state, None)`` or ``(None, what failed)``."""
         g = self.grid
         t0 = time.perf_counter()
         rho = self.transport(self.rho, self.ux, self.uy, dt, g.h, open_x=self.open_x, open_y=self.open_y)
@@ -250,16 +250,17 @@ class Simulation:
                 fallback = True
                 lcp = self.fallback_solver(problem, z0=None)
                 if not lcp.converged:
-                    return None
+                    return None, f"the fallback LCP solver did not converge (residual {lcp.residual:.3g})"
             z = lcp.z
             rho.ravel()[op.cells] = rs + op.apply(z)
             if self.has_exits:
                 out += float(np.dot(op.exit_faces, z) * g.cell_area)
-        lo, hi = float(rho.min(initial=0.0)), float(rho.max(initial=0.0))
-        if not (math.isfinite(lo) and math.isfinite(hi)) or lo < -BOUND_TOL * self.rho_max \
-                or hi > self.rho_max * (1 + BOUND_TOL):
-            return None
-        return rho, out, z, lcp, fallback
+        excess = np.where(np.isfinite(rho), np.maximum(rho - self.rho_max, -rho), np.inf)
+        worst = int(np.argmax(excess))
+        if excess.flat[worst] > BOUND_TOL * self.rho_max:
+            j, i = np.unravel_index(worst, rho.shape)
+            return None, f"rho = {rho.flat[worst]:.6g} at {self.grid.cell_at(j, i)}"
+        return (rho, out, z, lcp, fallback), None
 
     def _warm_start(self):
         """Initial guess of the LCP: the last pressure, linearly extrapolated when two are known."""
@@ -274,13 +275,12 @@ class Simulation:
             dt = self.scene.run.output_every  # nothing moves: any step is exact
         halvings = 0
         while True:
-            res = self._attempt(dt)
+            res, why = self._attempt(dt)
             if res is not None:
                 break
             if halvings >= self.scene.run.max_dt_halvings:
-                j, i = np.unravel_index(np.argmax(np.abs(self.rho - 0.5 * self.rho_max)), self.rho.shape)
                 raise SolverError(f"t = {self.t:.6g} s: the step cannot keep 0 <= rho <= rho_max even at "
-                                  f"dt = {dt:.3g} s (after {halvings} halvings), near {self.grid.cell_at(j, i)}")
+                                  f"dt = {dt:.3g} s (after {halvings} halvings): {why}")
             dt *= 0.5
             halvings += 1
         rho, out, z, lcp, fallback = res

@@ -1,0 +1,102 @@
+"""The command line and the shipped examples, as a user runs them."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from crowdfv.cli import main
+from crowdfv.output import read_timeseries
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "examples"
+CONTRACT = ["t", "inside", "evacuated", "congested_area", "max_density"]
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "crowdfv", *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT, timeout=300)
+
+
+def test_run_writes_the_documented_outputs(tmp_path):
+    out = tmp_path / "room"
+    r = run_cli("run", EXAMPLES / "room.toml", "--out", out, "--set", "domain.cell=0.2", "--set", "run.t_end=12",
+                "--set", "run.scheme=muscl", "--quiet")
+    assert r.returncode == 0, r.stderr
+    ts = read_timeseries(out / "timeseries.csv")
+    assert list(ts)[:5] == CONTRACT
+    np.testing.assert_allclose(ts["t"], np.arange(13.0))
+    assert np.all(np.abs(ts["inside"] + ts["evacuated"] - ts["inside"][0]) < 1e-10 * ts["inside"][0])
+    assert ts["max_density"].max() <= 5.0 * (1 + 1e-9)
+    assert ts["congested_area"].max() > 0
+
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("parameters", "version", "steps", "wall_seconds", "mass_error", "max_density", "evacuation_times",
+                "components"):
+        assert key in s
+    assert s["parameters"]["domain"]["cell"] == 0.2 and s["parameters"]["run"]["scheme"] == "muscl"
+    assert set(s["evacuation_times"]) == {"50%", "90%", "99%", "100%"}
+    assert s["components"]["lcp"] is True and s["components"]["exit_accounting"] is True
+
+    f = np.load(out / "fields.npz")
+    for key in ("x", "y", "floor", "wall", "exit", "D", "t", "rho", "p"):
+        assert key in f.files
+    assert f["rho"].shape == (13, *f["x"].shape)
+    assert str(f["version"]) == s["version"]
+    np.testing.assert_allclose(f["rho"].sum(axis=(1, 2)) * 0.04, ts["inside"], rtol=1e-12)
+    assert (f["p"] >= 0).all() and f["p"].max() > 0
+
+    fr = np.load(out / "fronts.npz")
+    assert fr["packed_total_length"].max() > 0
+    assert len(fr["packed_start"]) == len(fr["packed_length"]) + 1
+
+
+def test_in_process_main_and_bad_input(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().count("\n") == 0 and err.startswith("error: ") and "missing.toml" in err
+
+    assert main(["run", str(EXAMPLES / "room.toml"), "--out", str(tmp_path / "o"), "--set", "run.cfl=2"]) == 2
+    err = capsys.readouterr().err
+    assert "run.cfl" in err and "(0, 1]" in err and err.count("\n") == 1
+
+    assert main(["run", str(EXAMPLES / "room.toml"), "--out", str(tmp_path / "o"), "--set", "run.sheme=muscl"]) == 2
+    assert "did you mean 'scheme'" in capsys.readouterr().err
+
+    assert main(["run", str(EXAMPLES / "room.toml")]) == 2  # --out missing
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out" in err
+
+    assert main(["frobnicate"]) == 2
+    assert main([]) == 2
+    capsys.readouterr()
+
+
+def test_bad_input_from_the_shell_is_one_line_and_status_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[domain]\nbounds = [0, 0, 4]\ncell = 0.1\n[run]\nt_end = 1\n")
+    r = run_cli("run", bad, "--out", tmp_path / "o")
+    assert r.returncode == 2
+    assert r.stderr == f"error: {bad}: domain.bounds: expected [x0, y0, x1, y1] (4 numbers), got a list of 3\n"
+    assert r.stdout == ""
+
+
+@pytest.mark.parametrize("scene", sorted(p.name for p in EXAMPLES.glob("*.toml")))
+def test_shipped_scenes_run_on_a_coarse_grid(scene, tmp_path):
+    r = run_cli("run", EXAMPLES / scene, "--out", tmp_path / "o", "--set", "domain.cell=0.25",
+                "--set", "run.t_end=5", "--quiet")
+    assert r.returncode == 0, r.stderr
+    ts = read_timeseries(tmp_path / "o" / "timeseries.csv")
+    assert ts["t"][-1] == 5.0
+
+
+def test_the_own_the_loop_example_runs():
+    r = subprocess.run([sys.executable, str(EXAMPLES / "own_the_loop.py"), "--cell", "0.25", "--t-end", "6"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert lines[0].split()[0] == "t" and len(lines) == 1 + 6 + 1
+    assert float(lines[-1].split()[-1]) < 1e-12
