@@ -100,3 +100,15 @@ def test_the_own_the_loop_example_runs():
     lines = r.stdout.strip().splitlines()
     assert lines[0].split()[0] == "t" and len(lines) == 1 + 6 + 1
     assert float(lines[-1].split()[-1]) < 1e-12
+
+
+def test_the_plot_example_writes_a_png(tmp_path):
+    out = tmp_path / "room"
+    r = run_cli("run", EXAMPLES / "room.toml", "--out", out, "--set", "domain.cell=0.25", "--set", "run.t_end=4",
+                "--quiet")
+    assert r.returncode == 0, r.stderr
+    fig = tmp_path / "snap.png"
+    r = subprocess.run([sys.executable, str(EXAMPLES / "plot_room.py"), str(out), "--out", str(fig),
+                        "--times", "1", "3"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and fig.stat().st_size > 5000
