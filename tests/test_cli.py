@@ -112,3 +112,33 @@ def test_the_plot_example_writes_a_png(tmp_path):
                         "--times", "1", "3"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and fig.stat().st_size > 5000
+
+
+def test_progress_bar_on_a_terminal_and_silence_off_it(tmp_path):
+    import fcntl
+    import os
+    import pty
+    import struct
+    import termios
+
+    args = ["-m", "crowdfv", "run", str(EXAMPLES / "room.toml"), "--out", str(tmp_path / "o"),
+            "--set", "domain.cell=0.05", "--set", "run.t_end=3.5"]
+    # off a terminal: no bar, one final line
+    r = subprocess.run([sys.executable, *args[:-3], "domain.cell=0.25"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and r.stderr.count("\n") == 1 and "simulated" not in r.stderr
+    # on a terminal (a pty with a size): the bar shows once the run has taken two seconds
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    p = subprocess.Popen([sys.executable, *args], stdin=slave, stdout=slave, stderr=slave, close_fds=True)
+    os.close(slave)
+    out = b""
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:
+            break
+        if not chunk:
+            break
+        out += chunk
+    assert p.wait(timeout=300) == 0
+    assert b"s simulated" in out
