@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+
+import numpy as np
 import time
 from pathlib import Path
 
@@ -100,9 +102,20 @@ def _run(args):
         from baselines import ca
 
         if args.runs > 1:
-            ca.run_ensemble(scene, runs=args.runs, out_dir=args.out, progress=progress)
+            ens = ca.run_ensemble(scene, runs=args.runs, out_dir=args.out, progress=progress)
+            if not args.quiet:
+                t100 = [t for t in ens.times.get("100%", []) if t is not None]
+                print(f"{args.out}: {args.runs} CA runs (seeds {ens.seeds[0]}..{ens.seeds[-1]})"
+                      + (f", all out at {np.mean(t100):.2f} +- {np.std(t100):.2f} s in {len(t100)} runs" if t100 else "")
+                      + f", {time.perf_counter() - t0:.1f} s", file=sys.stderr)
         else:
-            ca.run_ca(scene, out_dir=args.out, progress=progress)
+            res = ca.run_ca(scene, out_dir=args.out, progress=progress)
+            if not args.quiet:
+                t100 = res.evacuation_times["100%"]
+                print(f"{args.out}: CA seed {res.seed}, {res.steps} steps of {res.dt:.3g} s, evacuated "
+                      f"{int(res.evacuated[-1])} of {res.n0} persons"
+                      + (f" (all out at {t100:.2f} s)" if t100 is not None else "")
+                      + f", {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     else:
         from .simulation import simulate
 

@@ -115,8 +115,8 @@ def geodesic_distance(grid: Grid, *, target, points=(), source=None):
     for px, py in points:
         exact = np.minimum(exact, np.hypot(grid.xc - px, grid.yc - py))
     trusted = walk & (exact < r0 + 2.5 * h) & (np.abs(exact - np.maximum(D0, 0.0)) < h)
-    if trusted.any():
-        phi = np.where(trusted, exact - r0, np.where(D0 > r0, D0 - r0, 0.5 * h))
+    phi = np.where(trusted, exact - r0, np.where(D0 > r0, D0 - r0, 0.5 * h))
+    if trusted.any() and (phi[walk] < 0).any() and (phi[walk] > 0).any():
         D1 = skfmm.distance(np.ma.MaskedArray(phi, mask=mask), dx=h, order=2)
         D1 = np.ma.filled(D1.astype(float), np.inf) + r0
         D = np.where(trusted & (exact <= r0), exact, D1)

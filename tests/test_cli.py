@@ -142,3 +142,18 @@ def test_progress_bar_on_a_terminal_and_silence_off_it(tmp_path):
         out += chunk
     assert p.wait(timeout=300) == 0
     assert b"s simulated" in out
+
+
+def test_the_ca_model_from_the_command_line(tmp_path):
+    r = run_cli("run", EXAMPLES / "room.toml", "--model", "ca", "--out", tmp_path / "ca", "--set", "ca.seed=3")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.count("\n") == 1 and "CA seed 3" in r.stderr
+    ts = read_timeseries(tmp_path / "ca" / "timeseries.csv")
+    assert list(ts)[:5] == CONTRACT
+    s = json.loads((tmp_path / "ca" / "summary.json").read_text())
+    assert s["model"] == "ca" and s["seed"] == 3
+    r = run_cli("run", EXAMPLES / "room.toml", "--model", "ca", "--runs", "4", "--out", tmp_path / "ens")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "ens" / "ensemble.csv").exists() and (tmp_path / "ens" / "ensemble_times.csv").exists()
+    r = run_cli("run", EXAMPLES / "room.toml", "--runs", "4", "--out", tmp_path / "x")
+    assert r.returncode == 2 and "--runs needs --model ca" in r.stderr

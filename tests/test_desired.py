@@ -83,3 +83,13 @@ def test_desired_velocity_has_the_desired_speed_and_no_flux_through_walls():
     # far from the walls and the door, people walk towards the door at full speed
     j, i = int(2.0 / 0.1), int(0.5 / 0.1)
     assert ux[j, i] > 1.2
+
+
+def test_tiny_floor_where_the_offset_curve_is_outside_the_grid():
+    # everything lies within 2 cells of the door: the restarted march has no zero level set
+    scene = make_scene(domain={"bounds": [0, 0, 1.2, 1.2], "cell": 0.4, "wall": [{"rect": [0.8, 0, 1.2, 1.2]}],
+                               "exit": [{"rect": [0.8, 0.4, 1.2, 0.8]}]})
+    g = build_grid(scene)
+    D = scene_distance(scene, g)
+    assert np.isfinite(D[g.floor]).all()
+    np.testing.assert_allclose(D[1, 1], 0.2, atol=1e-12)  # next to the door: half a cell
