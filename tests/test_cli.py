@@ -157,3 +157,9 @@ def test_the_ca_model_from_the_command_line(tmp_path):
     assert (tmp_path / "ens" / "ensemble.csv").exists() and (tmp_path / "ens" / "ensemble_times.csv").exists()
     r = run_cli("run", EXAMPLES / "room.toml", "--runs", "4", "--out", tmp_path / "x")
     assert r.returncode == 2 and "--runs needs --model ca" in r.stderr
+
+
+def test_bench_step_command_runs_on_a_small_hall(capsys):
+    assert main(["bench", "step", "--n", "40", "--steps", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "ratio crowdfv / naive" in out and "naive (cold active set, SuperLU)" in out
