@@ -48,6 +48,7 @@ __all__ = [
     "CAParams",
     "SCHEMES",
     "LIMITERS",
+    "PRESETS",
     "load_scene",
     "parse_scene",
     "apply_overrides",
@@ -57,6 +58,13 @@ __all__ = [
 SCHEMES = ("upwind", "muscl")
 #: Slope limiters of the ``muscl`` scheme (``[run] limiter``).
 LIMITERS = ("minmod", "vanleer", "mc", "superbee")
+#: ``[run] preset``: scheme, limiter and cfl chosen from the measured speed-accuracy trade
+#: (``crowdfv bench accuracy``); keys given in ``[run]`` override the preset's.
+PRESETS = {
+    "fast": {"scheme": "upwind", "limiter": "minmod", "cfl": 1.0},
+    "balanced": {"scheme": "muscl", "limiter": "minmod", "cfl": 1.0},
+    "accurate": {"scheme": "muscl", "limiter": "mc", "cfl": 1.0},
+}
 #: Neighbourhoods of the cellular automaton (``[ca] neighbourhood``).
 NEIGHBOURHOODS = ("von_neumann", "moore")
 
@@ -116,6 +124,7 @@ class Desired:
 @dataclass(frozen=True)
 class RunParams:
     t_end: float
+    preset: str | None = None
     cfl: float = 0.5
     scheme: str = "upwind"
     limiter: str = "minmod"
@@ -231,6 +240,7 @@ _SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
     "desired": {"targets": ("shapes:point", ())},
     "run": {
         "t_end": ("nonneg", _REQUIRED),
+        "preset": ("choice_or_none", tuple(PRESETS), None),
         "cfl": ("cfl", 0.5),
         "scheme": ("choice", SCHEMES, "upwind"),
         "limiter": ("choice", LIMITERS, "minmod"),
@@ -257,7 +267,7 @@ _REQUIRED_SECTIONS = ("domain", "run")
 
 def _spec(entry):
     """(kind, choices, default) of a schema entry."""
-    if entry[0] == "choice":
+    if entry[0] in ("choice", "choice_or_none"):
         return entry[0], entry[1], entry[2]
     return entry[0], None, entry[1]
 
@@ -307,6 +317,8 @@ class _Parser:
             if not isinstance(value, bool):
                 self.fail(key, f"expected true or false, got {_describe(value)}")
             return value
+        if kind == "choice_or_none":
+            return None if value is None else self.scalar("choice", choices, value, key)
         if kind == "choice":
             if not isinstance(value, str) or value not in choices:
                 self.fail(key, f"must be one of {', '.join(map(repr, choices))}, got {value!r}"
@@ -472,7 +484,11 @@ def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:
     for name in _SECTIONS:
         if name == "domain":
             continue
-        sections[name] = _CLASSES[name](**p.section(name, data.get(name, {}), bounds))
+        table = data.get(name, {})
+        if name == "run" and isinstance(table, dict) and table.get("preset") is not None:
+            preset = p.scalar("choice", tuple(PRESETS), table["preset"], "run.preset")
+            table = {**PRESETS[preset], **table}  # what [run] gives explicitly wins
+        sections[name] = _CLASSES[name](**p.section(name, table, bounds))
     crowd = sections["crowd"]
     for i, g in enumerate(crowd.group):
         if g.density > crowd.max_density:

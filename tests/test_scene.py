@@ -193,3 +193,16 @@ def test_png_plan_with_colours_outside_the_legend(tmp_path):
     s = load_scene(write(tmp_path, BASE.replace("cell = 0.25", 'cell = 0.25\nmap = "missing.png"')))
     with pytest.raises(SceneError, match="domain.map: no such file"):
         build_grid(s)
+
+
+def test_presets_set_scheme_limiter_and_cfl_unless_given():
+    from crowdfv.scene import PRESETS
+
+    base = {"domain": {"bounds": [0, 0, 1, 1], "cell": 0.5}}
+    for name, p in PRESETS.items():
+        s = parse_scene({**base, "run": {"t_end": 1, "preset": name}})
+        assert (s.run.scheme, s.run.limiter, s.run.cfl, s.run.preset) == (p["scheme"], p["limiter"], p["cfl"], name)
+    s = parse_scene({**base, "run": {"t_end": 1, "preset": "accurate", "cfl": 0.3}})
+    assert s.run.cfl == 0.3 and s.run.scheme == PRESETS["accurate"]["scheme"]
+    with pytest.raises(SceneError, match=r"run\.preset: must be one of .*did you mean 'fast'"):
+        parse_scene({**base, "run": {"t_end": 1, "preset": "fats"}})

@@ -2,19 +2,39 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 from ..cli import positive_int
 
 
 def add_parser(sub):
     b = sub.add_parser("bench", help="benchmarks that print a table")
-    b.add_argument("which", choices=("step",), help="step: one congested step, crowdfv's solver vs a naive one")
-    b.add_argument("--n", type=positive_int, default=300, help="cells across the hall (default 300)")
-    b.add_argument("--steps", type=positive_int, default=10, help="timed steps (default 10)")
+    b.add_argument("which", choices=("step", "accuracy"),
+                   help="step: one congested step, crowdfv's solver vs a naive one; "
+                        "accuracy: error vs wall time for scheme x resolution x cfl (CSV + PNG)")
+    b.add_argument("--n", type=positive_int, default=300, help="step: cells across the hall (default 300)")
+    b.add_argument("--steps", type=positive_int, default=10, help="step: timed steps (default 10)")
+    b.add_argument("--out", type=Path, default=Path("results/accuracy"),
+                   help="accuracy: folder for accuracy.csv and accuracy.png (default results/accuracy)")
+    b.add_argument("--quick", action="store_true", help="accuracy: coarse grids only (keeps the command working)")
+    b.add_argument("--scene", action="append", choices=("annulus", "room"), default=None,
+                   help="accuracy: only this scene (repeatable)")
     return b
 
 
 def main(args) -> int:
-    from ..bench import bench_step
+    if args.which == "step":
+        from ..bench import bench_step
 
-    bench_step(n=args.n, steps=args.steps)
+        bench_step(n=args.n, steps=args.steps)
+        return 0
+    from ..accuracy import bench_accuracy
+
+    def progress(r):
+        print(f"  {r['scene']} {r['scheme']} cells={r['cells_across']} cfl={r['cfl']}: {r['seconds']:.1f} s",
+              file=sys.stderr, flush=True)
+
+    bench_accuracy(out_dir=args.out, quick=args.quick, progress=progress,
+                   scenes=tuple(args.scene or ("annulus", "room")))
     return 0
