@@ -67,6 +67,7 @@ class TimeseriesCSV:
         self.columns = tuple(columns or TIMESERIES_COLUMNS)
         self._fh = None
         self._writer = None
+        self._rows = 0
 
     def start(self, sim):
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -74,10 +75,28 @@ class TimeseriesCSV:
         self._writer = csv.writer(self._fh)
         self._writer.writerow(self.columns)
         self._fh.flush()
+        self._rows = 0
 
     def output(self, sim, row):
         self._writer.writerow([_fmt(row[c]) for c in self.columns])
         self._fh.flush()
+        self._rows += 1
+
+    def state(self):
+        return {"rows": self._rows}
+
+    def restore(self, sim, state):
+        """Keep the header and the first ``state['rows']`` rows (a killed run may have written more)."""
+        with open(self.path, encoding="utf-8", newline="") as fh:
+            lines = fh.readlines()
+        keep = lines[: 1 + state["rows"]]
+        if not keep or keep[0].rstrip("\r\n").split(",") != list(self.columns):
+            raise ValueError(f"{self.path}: not the time series this run started")
+        with open(self.path, "w", encoding="utf-8", newline="") as fh:
+            fh.writelines(keep)
+        self._fh = open(self.path, "a", newline="", encoding="utf-8")
+        self._writer = csv.writer(self._fh)
+        self._rows = state["rows"]
 
     def finish(self, sim, summary):
         if self._fh is not None:
@@ -116,6 +135,12 @@ class FieldsNPZ:
         self.rho.append(sim.rho.astype(self.dtype, copy=True))
         self.p.append(sim.p.astype(self.dtype, copy=True))
 
+    def state(self):
+        return {"t": list(self.t), "rho": list(self.rho), "p": list(self.p)}
+
+    def restore(self, sim, state):
+        self.t, self.rho, self.p = list(state["t"]), list(state["rho"]), list(state["p"])
+
     def finish(self, sim, summary):
         g = sim.grid
         shape = (0, *g.shape)
@@ -152,6 +177,12 @@ class FrontsNPZ:
 
     def output(self, sim, row):
         self.frames.append(sim.fronts())
+
+    def state(self):
+        return {"frames": list(self.frames)}
+
+    def restore(self, sim, state):
+        self.frames = list(state["frames"])
 
     def finish(self, sim, summary):
         arrays = {"t": np.array([f.t for f in self.frames]), **_meta(sim)}

@@ -44,7 +44,7 @@ from .fronts import PACKED_FRACTION, track_fronts
 from .grid import build_grid, initial_density
 from .scene import Scene
 
-__all__ = ["Simulation", "StepInfo", "Result", "SolverError", "simulate", "scheme_for", "TIMESERIES_COLUMNS",
+__all__ = ["Simulation", "StepInfo", "Result", "SolverError", "simulate", "Checkpointer", "Interrupted", "scheme_for", "TIMESERIES_COLUMNS",
            "EVACUATION_LEVELS"]
 
 #: columns of ``timeseries.csv`` (the first five are the contract)
@@ -397,50 +397,231 @@ class Simulation:
             "counters": dict(self.counters),
         }
 
-    def run(self, handlers=(), *, progress=False) -> Result:
+    # ------------------------------------------------------------------
+    # state, for checkpoints
+    # ------------------------------------------------------------------
+    _STATE = ("rho", "z", "_z_older", "p", "t", "steps", "evacuated", "initial_mass", "counters",
+              "max_kkt_residual", "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac")
+
+    def state(self) -> dict:
+        """Everything that evolves, copied: :meth:`restore` of it continues the run bit for bit."""
+        import copy
+
+        return {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
+
+    def restore(self, state: dict):
+        """Continue from a :meth:`state` of a simulation of the same scene."""
+        import copy
+
+        if np.shape(state["rho"]) != self.grid.shape:
+            raise ValueError(f"the saved state is on a {np.shape(state['rho'])} grid, this one is {self.grid.shape}")
+        for k in self._STATE:
+            setattr(self, k, copy.deepcopy(state[k]))
+
+    # ------------------------------------------------------------------
+    # the loop
+    # ------------------------------------------------------------------
+    def run(self, handlers=(), *, progress=False, checkpoint=None, resume=None, stop=None) -> Result:
         """Run to ``run.t_end``, calling every handler at each output time.
 
-        A handler has ``start(sim)``, ``output(sim, row)`` and ``finish(sim, summary)``.
+        A handler has ``start(sim)``, ``output(sim, row)`` and ``finish(sim, summary)``,
+        and optionally ``state()`` / ``restore(sim, state)`` for checkpoints.
+
+        Parameters
+        ----------
+        checkpoint : Checkpointer, optional
+            Asked after every step whether a checkpoint is due (``checkpoint.due()``)
+            and then told to ``save`` the run.
+        resume : dict, optional
+            A checkpoint (:meth:`Checkpointer.load`) to continue from.
+        stop : callable, optional
+            Polled between steps; when it returns true the run saves a checkpoint,
+            writes the outputs it has and raises :class:`Interrupted`.
         """
         t_wall = time.perf_counter()
+        wall_before = 0.0
         rows = []
         bar = None
+        if resume is not None:
+            self.restore(resume["sim"])
+            rows = [dict(r) for r in resume["rows"]]
+            wall_before = resume.get("wall_seconds", 0.0)
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=self.scene.run.t_end, unit="s", delay=2.0, disable=None, leave=False,
+            bar = tqdm(total=self.scene.run.t_end, initial=min(self.t, self.scene.run.t_end), unit="s", delay=2.0,
+                       disable=None, leave=False,
                        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]")
+
+        def elapsed():
+            return wall_before + time.perf_counter() - t_wall
+
+        def save():
+            checkpoint.save(self, rows, handlers, wall_seconds=elapsed())
+
         def tick(sim):
             if bar is not None:
                 bar.update(min(sim.t, bar.total) - bar.n)
+            if stop is not None and stop():
+                if checkpoint is not None:
+                    save()
+                raise _Stop
+            if checkpoint is not None and checkpoint.due():
+                save()
 
+        interrupted = False
         with single_threaded_blas():
-            for h in handlers:
-                h.start(self)
-            for t_out in [self.t] + [t for t in self.output_times() if t > self.t + 1e-12]:
-                self.advance_to(t_out, on_step=tick)
-                row = self.row(rows[-1] if rows else None)
-                rows.append(row)
-                for h in handlers:
-                    h.output(self, row)
+            for i, h in enumerate(handlers):
+                saved = resume["handlers"][i] if resume is not None and i < len(resume["handlers"]) else None
+                if saved is not None and hasattr(h, "restore"):
+                    h.restore(self, saved)
+                else:
+                    h.start(self)
+            if rows:  # resuming: the outputs after the last one written (the state may sit on one)
+                todo = [t for t in self.output_times() if t > rows[-1]["t"] + 1e-12]
+            else:
+                todo = [self.t] + [t for t in self.output_times() if t > self.t + 1e-12]
+            try:
+                for t_out in todo:
+                    self.advance_to(t_out, on_step=tick)
+                    row = self.row(rows[-1] if rows else None)
+                    rows.append(row)
+                    for h in handlers:
+                        h.output(self, row)
+            except _Stop:
+                interrupted = True
         if bar is not None:
             bar.close()
-        summary = self.summary(time.perf_counter() - t_wall)
+        summary = self.summary(elapsed())
+        summary["interrupted"] = interrupted
         for h in handlers:
             h.finish(self, summary)
         ts = {k: np.array([r[k] for r in rows]) for k in TIMESERIES_COLUMNS}
-        return Result(timeseries=ts, summary=summary, simulation=self)
+        result = Result(timeseries=ts, summary=summary, simulation=self)
+        if interrupted:
+            raise Interrupted(result)
+        if checkpoint is not None:
+            checkpoint.done()
+        return result
 
 
-def simulate(scene: Scene, *, out_dir=None, handlers=(), progress=False, **solver_options) -> Result:
+class _Stop(Exception):
+    pass
+
+
+class Interrupted(KeyboardInterrupt):
+    """The run was stopped between two steps (``stop()`` said so); ``.result`` holds what it had."""
+
+    def __init__(self, result):
+        super().__init__(f"interrupted at t = {result.simulation.t:.6g} s")
+        self.result = result
+
+
+class Checkpointer:
+    """Saves the whole run (state, rows, handler states) to ``path`` every ``every`` seconds of wall time.
+
+    Written atomically (temporary file, then rename), with the scene's parameters and the
+    package version; :meth:`load` refuses a checkpoint of another scene.
+    """
+
+    def __init__(self, path, *, every=60.0, clock=time.monotonic):
+        from pathlib import Path
+
+        self.path = Path(path)
+        self.every = float(every)
+        self.clock = clock
+        self.last = clock()
+        self.saves = 0
+
+    def due(self):
+        return self.clock() - self.last >= self.every
+
+    def save(self, sim, rows, handlers, *, wall_seconds):
+        import pickle
+
+        from .output import atomic_write
+
+        payload = {
+            "format": 1,
+            "version": _version(),
+            "parameters": sim.scene.to_dict(),
+            "sim": sim.state(),
+            "rows": [dict(r) for r in rows],
+            "handlers": [h.state() if hasattr(h, "state") else None for h in handlers],
+            "wall_seconds": wall_seconds,
+        }
+
+        def write(tmp):
+            with open(tmp, "wb") as fh:
+                pickle.dump(payload, fh, protocol=pickle.HIGHEST_PROTOCOL)
+
+        atomic_write(self.path, write)
+        self.last = self.clock()
+        self.saves += 1
+
+    def done(self):
+        """The run finished: the checkpoint has served."""
+        self.path.unlink(missing_ok=True)
+
+    @staticmethod
+    def load(path, scene):
+        """Read a checkpoint (a pickle this package wrote: load only your own files)."""
+        import pickle
+
+        from .scene import SceneError
+
+        try:
+            with open(path, "rb") as fh:
+                payload = pickle.load(fh)
+        except FileNotFoundError:
+            raise SceneError(str(path), "", "no checkpoint to resume from (was the run started with this --out?)") \
+                from None
+        except Exception as err:  # a truncated or foreign file
+            raise SceneError(str(path), "", f"cannot read the checkpoint ({err.__class__.__name__}: {err})") from None
+        if not isinstance(payload, dict) or payload.get("format") != 1:
+            raise SceneError(str(path), "", "not a crowdfv checkpoint")
+        now = scene.to_dict()
+        if payload["parameters"] != now:
+            key = _first_difference(payload["parameters"], now)
+            raise SceneError(scene.source, key, "differs from the checkpoint's scene; resume with the same scene "
+                             "and --set options")
+        return payload
+
+
+def _first_difference(a, b, prefix=""):
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in list(a) + [k for k in b if k not in a]:
+            if a.get(k) != b.get(k):
+                return _first_difference(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else k)
+    return prefix or "scene"
+
+
+def simulate(scene: Scene, *, out_dir=None, handlers=(), progress=False, checkpoint_every=None, resume=False,
+             stop=None, **solver_options) -> Result:
     """Run a scene to its end; with ``out_dir``, write the standard outputs there.
 
-    ``solver_options`` go to :class:`Simulation` (``transport=``, ``lcp_solver=``, ...).
+    ``checkpoint_every`` (seconds of wall time) writes ``out_dir/checkpoint.pkl`` as the
+    run goes; ``resume=True`` continues from it. ``solver_options`` go to
+    :class:`Simulation` (``transport=``, ``lcp_solver=``, ...).
     """
+    from pathlib import Path
+
     from .output import standard_handlers
 
     sim = Simulation(scene, **solver_options)
     hs = list(handlers)
+    checkpoint = state = None
     if out_dir is not None:
         hs = standard_handlers(out_dir, scene) + hs
-    return sim.run(hs, progress=progress)
+        path = Path(out_dir) / CHECKPOINT_NAME
+        if resume:
+            state = Checkpointer.load(path, scene)
+        if checkpoint_every is not None:
+            checkpoint = Checkpointer(path, every=checkpoint_every)
+    elif resume or checkpoint_every is not None:
+        raise ValueError("checkpoints need an out_dir")
+    return sim.run(hs, progress=progress, checkpoint=checkpoint, resume=state, stop=stop)
+
+
+#: file name of the checkpoint in an output folder
+CHECKPOINT_NAME = "checkpoint.pkl"
