@@ -136,3 +136,13 @@ def test_a_two_thousand_square_grid(tmp_path):
     assert row["cells"] == 4_000_000
     assert row["mass_error"] < 1e-12 and row["max_density"] <= 5.0 * (1 + 1e-9)
     assert row["peak_rss_mb"] < 1500  # measured 557 MB (crowdfv bench memory --n 2000)
+
+
+@pytest.mark.slow
+def test_ten_thousand_steps_keep_mass_and_bounds():
+    """crowdfv bench longrun --steps 10000: the figures the README states."""
+    from crowdfv.bench import bench_longrun
+
+    for row in bench_longrun(steps=10_000, out=lambda s: None):
+        assert row["mass_drift"] < 1e-12, row
+        assert row["rho_excess"] < 1e-12 and row["rho_min"] >= 0.0, row

@@ -120,6 +120,30 @@ BAD = [
      "domain.wall[0].point", "only as desired.targets"),
     ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[domain.wall]]\ndisk = [1, 1, 0]\n[run]\nt_end = 1",
      "domain.wall[0].disk", "radius must be > 0"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[run]\nt_end = = 1", "", "TOML syntax error: Invalid value (at line 5"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[crowd.group]]\nrect = [0, 0, 1, 1]\n[run]\nt_end = 1",
+     "crowd.group[0].density", "missing required key"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[domain.exit]]\nrect = [0, 0, 'a', 1]\n[run]\nt_end = 1",
+     "domain.exit[0].rect[2]", "expected a number"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[domain.exit]]\nrect = [1, 1, 0, 2]\n[run]\nt_end = 1",
+     "domain.exit[0].rect", "x0 < x1"),
+    ("[domain]\nbounds = [4, 0, 0, 2]\ncell = 0.1\n[run]\nt_end = 1", "domain.bounds", "x0 < x1"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[run]\nt_end = -1", "run.t_end", ">= 0"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[run]\nt_end = 1\nlimiter = 'vanlear'", "run.limiter",
+     "did you mean 'vanleer'"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[crowd]\nspeed = 0\n[run]\nt_end = 1", "crowd.speed", "> 0"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[crowd]\nmax_density = true\n[run]\nt_end = 1",
+     "crowd.max_density", "expected a number, got boolean true"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[desired]\ntargets = [{point = [1]}]\n[run]\nt_end = 1",
+     "desired.targets[0].point", "expected a point"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\nmap = 3\n[run]\nt_end = 1", "domain.map",
+     "expected a file name"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[ca]\nneighbourhood = 'hex'\n[run]\nt_end = 1",
+     "ca.neighbourhood", "one of"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[ca]\nseed = 1.5\n[run]\nt_end = 1", "ca.seed",
+     "expected an integer"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[domain.wall]]\nrect = [0, 0, 1, 1]\ndisk = [1, 1, 1]\n"
+     "[run]\nt_end = 1", "domain.wall[0]", "several shape keys"),
 ]
 
 
@@ -192,6 +216,10 @@ def test_png_plan_with_colours_outside_the_legend(tmp_path):
         build_grid(s)
     s = load_scene(write(tmp_path, BASE.replace("cell = 0.25", 'cell = 0.25\nmap = "missing.png"')))
     with pytest.raises(SceneError, match="domain.map: no such file"):
+        build_grid(s)
+    (tmp_path / "notapng.png").write_text("hello")
+    s = load_scene(write(tmp_path, BASE.replace("cell = 0.25", 'cell = 0.25\nmap = "notapng.png"')))
+    with pytest.raises(SceneError, match="domain.map: cannot read the image"):
         build_grid(s)
 
 

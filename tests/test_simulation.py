@@ -161,3 +161,20 @@ def test_outputs_land_on_output_times_and_t_end():
                        run={"t_end": 1.3, "output_every": 0.5})
     res = simulate(scene)
     np.testing.assert_allclose(res.timeseries["t"], [0.0, 0.5, 1.0, 1.3], atol=0)
+
+
+def test_a_solver_that_fails_at_large_dt_is_rescued_by_halving():
+    """Adversarial: the LCP solver hands back nothing whenever the over-fill is large (a large dt)."""
+
+    def fragile(problem, *, z0=None, inner=cg.auto_inner):
+        if -problem.c.min() > 0.02:  # too much to project: pretend to converge, do nothing
+            z = np.zeros(problem.c.size)
+            return cg.LCPResult(z=z, w=problem.c.copy(), converged=True, iterations=1, inner_iterations=0,
+                                residual=0.0, active=0, method="fragile")
+        return cg.active_set(problem, z0=z0, inner=inner)
+
+    scene = make_scene(domain={"exit": [{"rect": [3.8, 0.8, 4.0, 1.2]}]},
+                       crowd={"group": [{"rect": [0, 0, 4, 2], "density": 1.0}]}, run={"t_end": 0.5, "cfl": 1.0})
+    res = simulate(scene, lcp_solver=fragile)
+    assert res.summary["components"]["dt_halvings"] > 0
+    check_state(res.simulation)

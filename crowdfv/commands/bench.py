@@ -10,10 +10,12 @@ from ..cli import positive_int
 
 def add_parser(sub):
     b = sub.add_parser("bench", help="benchmarks that print a table")
-    b.add_argument("which", choices=("step", "accuracy", "memory"),
+    b.add_argument("which", choices=("step", "accuracy", "memory", "longrun"),
                    help="step: one congested step, crowdfv's solver vs a naive one; "
                         "accuracy: error vs wall time for scheme x resolution x cfl (CSV + PNG); "
-                        "memory: setup, step cost and peak RSS of the hall at --n x --n cells")
+                        "memory: setup, step cost and peak RSS of the hall at --n x --n cells; "
+                        "longrun: mass drift and rho_max excess over --steps steps (default 10 for step, "
+                        "use --steps 10000)")
     b.add_argument("--n", type=positive_int, default=300, help="step: cells across the hall (default 300)")
     b.add_argument("--steps", type=positive_int, default=10, help="step: timed steps (default 10)")
     b.add_argument("--out", type=Path, default=Path("results/accuracy"),
@@ -29,6 +31,11 @@ def main(args) -> int:
         from ..bench import bench_step
 
         bench_step(n=args.n, steps=args.steps)
+        return 0
+    if args.which == "longrun":
+        from ..bench import bench_longrun
+
+        bench_longrun(steps=args.steps)
         return 0
     if args.which == "memory":
         from ..bench import bench_memory

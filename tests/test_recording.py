@@ -1,0 +1,241 @@
+"""Rerun recordings: read back, compared with the run's own outputs; recording off never imports rerun."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from crowdfv.cli import main
+from crowdfv.output import read_timeseries
+
+ROOT = Path(__file__).resolve().parent.parent
+ROOM = ROOT / "examples" / "room.toml"
+COARSE = ["--set", "domain.cell=0.25", "--set", "run.t_end=6"]
+
+
+def rerun_cli():
+    exe = Path(sys.executable).with_name("rerun")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "rerun"]
+
+
+def read_rrd(path):
+    """Entity -> list of (time in s or None for static, {column: value}) rows, and the blueprint's chunks."""
+    import pyarrow as pa
+    import rerun.chunk as rc
+
+    reader = rc.RrdReader(str(path))
+    rows, timelines = {}, set()
+    for ch in reader.stream():
+        rb = ch.to_record_batch()
+        timelines.update(ch.timeline_names)
+        names = [n for n in rb.schema.names if ":" in n]
+        # the timeline is a duration in ns: read the integers (timedelta has only microseconds)
+        t = (rb.column("time").cast(pa.int64()).to_pylist() if "time" in rb.schema.names else [None] * rb.num_rows)
+        cols = {n: rb.column(n).to_pylist() for n in names}
+        for k in range(rb.num_rows):
+            rows.setdefault(ch.entity_path, []).append(
+                (None if t[k] is None else t[k] * 1e-9, {n: cols[n][k] for n in names}))
+    blueprint = []
+    for entry in reader.blueprints():
+        for ch in reader.stream(store=entry):
+            rb = ch.to_record_batch()
+            blueprint.append((ch.entity_path, {n: rb.column(n).to_pylist() for n in rb.schema.names if ":" in n}))
+    return rows, timelines, blueprint
+
+
+def temporal(rows, entity, component):
+    out = sorted((t, r[component]) for t, r in rows.get(entity, []) if t is not None and r.get(component) is not None)
+    return [t for t, _ in out], [v for _, v in out]
+
+
+def decode_image(value_buffer, value_format):
+    fmt = value_format[0]
+    dtype = {6: np.uint8, 8: np.uint16}.get(fmt["channel_datatype"])   # rerun ChannelDatatype U8 = 6, U16 = 8
+    assert dtype is not None, fmt
+    raw = np.frombuffer(bytes(value_buffer[0]), dtype=np.uint8).view(dtype)
+    return raw.reshape(fmt["height"], fmt["width"])[::-1]  # image rows from the top -> row = y upwards
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cmp")
+    rrd = d / "cmp.rrd"
+    assert main(["compare", str(ROOM), "--out", str(d / "out"), "--record", str(rrd), *COARSE, "--quiet"]) == 0
+    return d / "out", rrd, read_rrd(rrd)
+
+
+def test_compare_recording_entities_timeline_and_blueprint(compared):
+    out, rrd, (rows, timelines, blueprint) = compared
+    for entity in ("/fv/density", "/fv/pressure", "/fv/map", "/fv/fronts/packed", "/fv/fronts/edge",
+                   "/ca/density", "/ca/persons", "/ca/map",
+                   *(f"/fv/series/{s}" for s in ("inside", "evacuated", "exit_flow", "congested_area",
+                                                 "lcp_iterations")),
+                   *(f"/ca/series/{s}" for s in ("inside", "evacuated", "exit_flow", "congested_area"))):
+        assert entity in rows, entity
+    assert timelines == {"time"}                                  # one timeline: simulated seconds, nothing else
+    # walls and exits: static layers
+    assert all(t is None for t, _ in rows["/fv/map"]) and all(t is None for t, _ in rows["/ca/map"])
+
+    names = {}
+    for path, cols in blueprint:
+        if "ViewBlueprint:display_name" in cols:
+            names[cols["ViewBlueprint:display_name"][0][0]] = cols["ViewBlueprint:class_identifier"][0][0]
+    assert names["Continuum: density (persons/m²)"] == "2D"
+    assert names["Automaton: persons, density (persons/m²)"] == "2D"
+    assert names["Evacuated (persons)"] == "TimeSeries"
+    queries = [q for _, cols in blueprint for q in (cols.get("ViewContents:query") or [[]])[0]]
+    assert any("/fv/series/evacuated" in q for q in queries) and any("/ca/series/evacuated" in q for q in queries)
+    kinds = [cols["ContainerBlueprint:container_kind"][0] for _, cols in blueprint
+             if "ContainerBlueprint:container_kind" in cols]
+    assert len(kinds) >= 3                                        # vertical(horizontal(tabs, view), tabs)
+
+    r = subprocess.run([*rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_compare_recording_frames_match_the_runs(compared):
+    from baselines.ca import ca_lattice
+    from crowdfv.compare import coarse_grained_density
+    from crowdfv.grid import build_grid
+    from crowdfv.recording import quantisation_step
+    from crowdfv.scene import load_scene
+
+    out, rrd, (rows, _, _) = compared
+    f = np.load(out / "fv" / "fields.npz")
+    rho_max = float(f["rho_max"])
+    assert rho_max == pytest.approx(1 / 0.4**2)                  # the automaton's one person per cell
+    t, bufs = temporal(rows, "/fv/density", "DepthImage:buffer")
+    _, fmts = temporal(rows, "/fv/density", "DepthImage:format")
+    np.testing.assert_allclose(t, f["t"], atol=1e-9)                # a frame at every output (the default cadence)
+    step = quantisation_step(rho_max)
+    for k in (0, len(t) // 2, len(t) - 1):
+        rho = decode_image(bufs[k], fmts[k]) * step
+        assert np.abs(rho - f["rho"][k]).max() <= 0.5 * step * (1 + 1e-6)
+    _, pb = temporal(rows, "/fv/pressure", "DepthImage:buffer")
+    _, pf = temporal(rows, "/fv/pressure", "DepthImage:format")
+    _, pm = temporal(rows, "/fv/pressure", "DepthImage:meter")
+    p = decode_image(pb[-1], pf[-1]) / pm[-1][0]
+    assert np.abs(p - f["p"][-1]).max() <= 1e-4 * f["p"][-1].max() + 1e-12
+    assert f["p"][-1].max() > 0
+
+    ts = read_timeseries(out / "fv" / "timeseries.csv")
+    tt, ev = temporal(rows, "/fv/series/evacuated", "Scalars:scalars")
+    np.testing.assert_allclose(tt, ts["t"], atol=1e-9)
+    np.testing.assert_allclose([v[0] for v in ev], ts["evacuated"], rtol=1e-12)
+    _, packed = temporal(rows, "/fv/fronts/packed", "LineStrips2D:strips")
+    assert len(packed) == len(t) and any(len(s) > 0 for s in packed)
+
+    # the automaton: persons and its coarse-grained density on the continuum grid, at its own row times
+    a = np.load(out / "ca" / "agents.npz")
+    tc, pos = temporal(rows, "/ca/persons", "Points2D:positions")
+    np.testing.assert_allclose(tc, a["t"], atol=1e-9)
+    for k in range(len(tc)):
+        xy = np.array(pos[k], dtype=float).reshape(-1, 2)
+        np.testing.assert_allclose(sorted(map(tuple, xy * [1, -1])), sorted(map(tuple, a["xy"][a["offsets"][k]:
+                                                                                            a["offsets"][k + 1]])),
+                                   atol=1e-5)
+    scene = load_scene(ROOM, overrides=["domain.cell=0.25", "run.t_end=6"])
+    lattice, _ = ca_lattice(scene)
+    grid = build_grid(scene)
+    _, cb = temporal(rows, "/ca/density", "DepthImage:buffer")
+    _, cf = temporal(rows, "/ca/density", "DepthImage:format")
+    k = len(tc) - 1
+    occ = np.zeros(lattice.shape, bool)
+    xy = a["xy"][a["offsets"][k]:a["offsets"][k + 1]]
+    occ[np.floor((xy[:, 1] - lattice.y0) / lattice.h).astype(int), np.floor((xy[:, 0] - lattice.x0) / lattice.h)
+        .astype(int)] = True
+    expected = coarse_grained_density(occ, lattice, grid)
+    ca_step = quantisation_step(1 / lattice.cell_area)
+    assert np.abs(decode_image(cb[k], cf[k]) * ca_step - expected).max() <= 0.5 * ca_step * (1 + 1e-6)
+    assert expected.max() > 0
+    tcs, cev = temporal(rows, "/ca/series/evacuated", "Scalars:scalars")
+    cts = read_timeseries(out / "ca" / "timeseries.csv")
+    np.testing.assert_allclose([v[0] for v in cev], cts["evacuated"])
+
+
+def test_record_every_decimates_frames_not_series(tmp_path):
+    rrd = tmp_path / "room.rrd"
+    assert main(["run", str(ROOM), "--out", str(tmp_path / "o"), "--record", str(rrd), "--record-every", "2",
+                 *COARSE, "--quiet"]) == 0
+    rows, timelines, blueprint = read_rrd(rrd)
+    t, _ = temporal(rows, "/fv/density", "DepthImage:buffer")
+    assert t == pytest.approx([0.0, 2.0, 4.0, 6.0], abs=1e-9)
+    ts, _ = temporal(rows, "/fv/series/inside", "Scalars:scalars")
+    assert ts == pytest.approx([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0], abs=1e-9)
+    assert "/ca/persons" not in rows and timelines == {"time"}
+    assert any("ViewBlueprint:display_name" in c for _, c in blueprint)
+
+
+def test_ca_ensemble_recording(tmp_path):
+    rrd = tmp_path / "ca.rrd"
+    assert main(["run", str(ROOM), "--model", "ca", "--runs", "2", "--out", str(tmp_path / "o"), "--record",
+                 str(rrd), *COARSE, "--quiet"]) == 0
+    rows, _, _ = read_rrd(rrd)
+    ens = read_timeseries(tmp_path / "o" / "ensemble.csv")
+    t, mean = temporal(rows, "/ca/ensemble/mean", "Scalars:scalars")
+    np.testing.assert_allclose(t, ens["t"], atol=1e-9)
+    np.testing.assert_allclose([m[0] for m in mean], ens["mean_evacuated"])
+    _, upper = temporal(rows, "/ca/ensemble/upper", "Scalars:scalars")
+    np.testing.assert_allclose([u[0] for u in upper], ens["mean_evacuated"] + ens["std_evacuated"])
+    first = read_timeseries(tmp_path / "o" / "run-000" / "timeseries.csv")   # the persons are those of run 0
+    _, ev = temporal(rows, "/ca/series/evacuated", "Scalars:scalars")
+    np.testing.assert_allclose([v[0] for v in ev], first["evacuated"])
+    assert "/fv/density" not in rows
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--record-every", "2"], "--record-every needs --record"),
+    (["--record", "x.txt"], "ending in .rrd"),
+    (["--record", "x.rrd", "--record-every", "0.5"], "finer than run.output_every"),
+    (["--record", "x.rrd", "--record-every", "-1"], "positive"),
+    (["--record", "x.rrd", "--resume"], "--resume"),
+])
+def test_bad_recording_flags_are_one_line_errors(tmp_path, capsys, argv, words):
+    argv = [a if a != "x.rrd" else str(tmp_path / "x.rrd") for a in argv]
+    assert main(["run", str(ROOM), "--out", str(tmp_path / "o"), *COARSE, *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and words in err, err
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_without_record_rerun_is_never_imported(tmp_path):
+    code = (
+        "import sys\n"
+        "from crowdfv.cli import main\n"
+        f"room, out = {str(ROOM)!r}, {str(tmp_path)!r}\n"
+        "coarse = ['--set', 'domain.cell=0.25', '--set', 'run.t_end=6', '--quiet']\n"
+        "assert main(['run', room, '--out', out + '/fv', *coarse]) == 0\n"
+        "assert main(['run', room, '--model', 'ca', '--out', out + '/ca', *coarse]) == 0\n"
+        "assert main(['compare', room, '--out', out + '/cmp', *coarse]) == 0\n"
+        "assert main(['plot', out + '/cmp']) == 0\n"
+        "print(sorted(m for m in sys.modules if m == 'rerun' or m.startswith('rerun.')))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_quantisation_error_is_at_most_half_a_step():
+    from crowdfv.recording import dequantise, quantisation_step, quantise
+
+    rng = np.random.default_rng(1)
+    for dtype in (np.uint8, np.uint16):
+        rho = rng.uniform(0, 6.25, 10_000)
+        rho[:3] = [0.0, 6.25, 6.25 * (1 + 1e-12)]
+        q = quantise(rho, 6.25, dtype)
+        assert q.dtype == dtype and q[0] == 0 and q[1] == np.iinfo(dtype).max
+        assert np.abs(dequantise(q, 6.25) - np.minimum(rho, 6.25)).max() <= 0.5 * quantisation_step(6.25, dtype) * (
+            1 + 1e-9)
+
+
+def test_summary_of_recorded_run_is_unchanged(tmp_path):
+    """Recording is an observer: the run's outputs are those of a run without it."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["run", str(ROOM), "--out", str(a), *COARSE, "--quiet"]) == 0
+    assert main(["run", str(ROOM), "--out", str(b), *COARSE, "--quiet", "--record", str(tmp_path / "b.rrd")]) == 0
+    assert (a / "timeseries.csv").read_text() == (b / "timeseries.csv").read_text()
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    assert sa["evacuated"] == sb["evacuated"] and sa["steps"] == sb["steps"]
