@@ -684,7 +684,7 @@ def _thresholds(n0, tolerance):
 
 
 def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: bool = False,
-           initial=None, keep_frames: bool = True) -> CAResult:
+           initial=None, keep_frames: bool = True, handlers=()) -> CAResult:
     """Run the automaton from ``t = 0`` to ``run.t_end`` and write its outputs.
 
     Parameters
@@ -703,6 +703,13 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
         Initial occupied cells instead of the scene's groups (see :class:`CASimulation`).
     keep_frames : bool
         Keep the positions of every output row in ``result.frames``.
+    handlers : sequence, optional
+        Output handlers as for the continuum's :meth:`crowdfv.Simulation.run`
+        (e.g. a recorder): ``start(sim)`` before the first row,
+        ``output(sim, row)`` at every output row (``row``: a dict of the
+        ``timeseries.csv`` columns plus ``step``; ``row["t"]`` is the row's
+        time, ``sim`` the :class:`CASimulation`), ``finish(sim, summary)``
+        after the last one.
 
     Returns
     -------
@@ -736,11 +743,15 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
     def record(step_no):
         rows.append((step_no * sim.dt, sim.inside, sim.evacuated, sim.congested_area(), sim.max_density()))
         frames.append((sim.positions(), sim.ids))
+        for h in handlers:
+            h.output(sim, {**dict(zip(TIMESERIES_COLUMNS, rows[-1])), "step": step_no})
 
     def reached(step_no):
         while pending and sim.evacuated >= pending[0][1]:
             times[pending.pop(0)[0]] = step_no * sim.dt
 
+    for h in handlers:
+        h.start(sim)
     reached(0)
     record(0)
     bar = None
@@ -800,6 +811,8 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
             "dt": "ca.dt" if scene.ca.dt is not None else "ca.cell / crowd.speed",
         },
     }
+    for h in handlers:
+        h.finish(sim, summary)
     result = CAResult(t=cols[0], inside=cols[1].astype(int), evacuated=cols[2].astype(int),
                       congested_area=cols[3], max_density=cols[4], n0=sim.n0, steps=sim.steps, dt=sim.dt,
                       seed=sim.seed, evacuation_times=times, wall_seconds=wall,
@@ -823,7 +836,7 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
 
 
 def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
-                 progress: bool = False) -> EnsembleResult:
+                 progress: bool = False, handlers=()) -> EnsembleResult:
     """``runs`` independent runs with seeds ``seed, seed + 1, ...`` (default from ``ca.seed``).
 
     Writes each run into ``out_dir/run-XXX/`` (as :func:`run_ca`), and in
@@ -836,6 +849,8 @@ def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
       reached), the distribution of evacuation times;
     - ``summary.json``: parameters, seeds, and mean / std / min / max and the
       number of runs that reached each evacuation time.
+
+    ``handlers`` (see :func:`run_ca`) follow the first run only.
 
     Run ``k`` is reproduced on its own by ``--set ca.seed=<seed + k>``. On
     ``KeyboardInterrupt`` the files are written for the runs completed so
@@ -859,7 +874,8 @@ def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
     interrupted = False
     try:
         for r in it:
-            results.append(run_ca(scene, out_dir=out_dir / f"run-{r:03d}", seed=seeds[r], keep_frames=False))
+            results.append(run_ca(scene, out_dir=out_dir / f"run-{r:03d}", seed=seeds[r], keep_frames=False,
+                                  handlers=handlers if r == 0 else ()))
     except KeyboardInterrupt:
         interrupted = True
         if not results:

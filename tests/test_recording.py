@@ -192,13 +192,16 @@ def test_ca_ensemble_recording(tmp_path):
     (["--record", "x.rrd", "--record-every", "0.5"], "finer than run.output_every"),
     (["--record", "x.rrd", "--record-every", "-1"], "positive"),
     (["--record", "x.rrd", "--resume"], "--resume"),
+    (["--record", "a-file/x.rrd"], "cannot write"),
+    (["--record", "x.rrd", "--model", "ca", "--record-every", "0.1"], "finer than run.output_every"),
 ])
 def test_bad_recording_flags_are_one_line_errors(tmp_path, capsys, argv, words):
-    argv = [a if a != "x.rrd" else str(tmp_path / "x.rrd") for a in argv]
+    (tmp_path / "a-file").write_text("not a folder")
+    argv = [str(tmp_path / a) if a.endswith(".rrd") else a for a in argv]
     assert main(["run", str(ROOM), "--out", str(tmp_path / "o"), *COARSE, *argv]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and words in err, err
-    assert not (tmp_path / "x.rrd").exists()
+    assert not list(tmp_path.rglob("*.rrd"))
 
 
 def test_without_record_rerun_is_never_imported(tmp_path):

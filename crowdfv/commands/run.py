@@ -56,7 +56,7 @@ def check_record_arguments(args, prog, scene=None):
                          f"add --set run.output_every={every:g}")
 
 
-def open_recording(args, scene, *, fv, ca, name):
+def open_recording(args, scene, *, fv, ca, name, prog):
     """The :class:`crowdfv.recording.Recording` of ``--record`` (a context), or ``nullcontext(None)``.
 
     Rerun is imported here, and only when recording.
@@ -65,6 +65,12 @@ def open_recording(args, scene, *, fv, ca, name):
         return contextlib.nullcontext(None)
     from ..recording import Recording, blueprint
 
+    try:  # fail before the run (and before rerun buffers anything) when the file cannot be written
+        args.record.parent.mkdir(parents=True, exist_ok=True)
+        with open(args.record, "wb"):
+            pass
+    except OSError as err:
+        raise UsageError(f"{prog}: --record: cannot write {str(args.record)!r} ({err.strerror or err})") from None
     return Recording(args.record, blueprint=blueprint(fv=fv, ca=ca, scene=scene), name=name)
 
 
@@ -124,7 +130,7 @@ def main(args) -> int:
     if args.model == "ca":
         from baselines import ca
 
-        with open_recording(args, scene, fv=False, ca=True, name=name) as recording:
+        with open_recording(args, scene, fv=False, ca=True, name=name, prog="crowdfv run") as recording:
             recorders = []
             if recording is not None:
                 from ..recording import CARecorder
@@ -136,7 +142,6 @@ def main(args) -> int:
                     r.ensemble(ens.t, ens.mean_evacuated, ens.std_evacuated)
             else:
                 res = ca.run_ca(scene, out_dir=args.out, progress=progress, handlers=recorders)
-        report_recording(args, recorders)
         if args.runs > 1:
             if not args.quiet:
                 t100 = [t for t in ens.times.get("100%", []) if t is not None]
@@ -150,12 +155,14 @@ def main(args) -> int:
                       f"{int(res.evacuated[-1])} of {res.n0} persons"
                       + (f" (all out at {t100:.2f} s)" if t100 is not None else "")
                       + f", {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        report_recording(args, recorders)
         return 0
 
     from ..simulation import Interrupted, simulate
 
     try:
-        with open_recording(args, scene, fv=True, ca=False, name=name) as recording, _StopOnSigint() as stop:
+        with open_recording(args, scene, fv=True, ca=False, name=name, prog="crowdfv run") as recording, \
+                _StopOnSigint() as stop:
             recorders = []
             if recording is not None:
                 from ..recording import FVRecorder

@@ -1,0 +1,383 @@
+"""Static figures of an output folder (``crowdfv plot DIR``), PNG via matplotlib's Agg canvas.
+
+Works on the folder of ``crowdfv run`` (continuum: ``fields.npz``,
+``fronts.npz``, ``timeseries.csv``; automaton: ``timeseries.csv`` or
+``ensemble.csv``, ``agents.npz``) and on the folder of ``crowdfv compare``
+(``fv/``, ``ca/``, ``comparison.csv``). Writes
+
+- ``snapshots.png``: density (colour bar fixed to ``[0, rho_max]``) with the
+  packed front (orange) and the crowd's edge (white) at a few times; in a
+  comparison a second row with the automaton's persons at the same times;
+- ``evacuation.png``: evacuated persons over time (both models in a
+  comparison, the automaton's ensemble as mean +- one standard deviation,
+  and their difference below);
+- ``exit_flow.png``: persons per second through the exits over time.
+
+No pyplot: figures are :class:`matplotlib.figure.Figure` objects, so
+nothing global (backend, open figures) changes.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_folder", "PlotError", "folder_kind"]
+
+FV_COLOUR = "tab:blue"
+CA_COLOUR = "tab:orange"
+PACKED_COLOUR = "tab:orange"
+EDGE_COLOUR = "white"
+WALL_RGBA = (0.35, 0.35, 0.35, 1.0)
+EXIT_RGBA = (0.84, 0.15, 0.16, 1.0)
+FLOOR_RGBA = (0.94, 0.94, 0.94, 1.0)
+
+
+class PlotError(ValueError):
+    """The folder holds no outputs this module can plot."""
+
+
+@dataclass
+class _FV:
+    ts: dict
+    summary: dict
+    fields: dict | None
+    fronts: dict | None
+
+
+@dataclass
+class _CA:
+    t: np.ndarray
+    evacuated: np.ndarray           # mean over the runs
+    std: np.ndarray | None          # ensemble spread (None: a single run)
+    runs: int
+    agents: dict | None             # of the (first) run
+    summary: dict
+
+
+def folder_kind(folder):
+    """``"compare"``, ``"fv"``, ``"ca"`` or ``None``."""
+    d = Path(folder)
+    if (d / "comparison.csv").is_file():
+        return "compare"
+    if (d / "ensemble.csv").is_file():
+        return "ca"
+    if (d / "timeseries.csv").is_file():
+        try:
+            model = json.loads((d / "summary.json").read_text(encoding="utf-8")).get("model")
+        except (OSError, ValueError):
+            model = None
+        if model == "ca" or ((d / "agents.npz").is_file() and not (d / "fields.npz").is_file()):
+            return "ca"
+        return "fv"
+    return None
+
+
+def _load_npz(path):
+    if not path.is_file():
+        return None
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _summary(d):
+    try:
+        return json.loads((d / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+
+
+def _load_fv(d):
+    from .output import read_timeseries
+
+    return _FV(ts=read_timeseries(d / "timeseries.csv"), summary=_summary(d), fields=_load_npz(d / "fields.npz"),
+               fronts=_load_npz(d / "fronts.npz"))
+
+
+def _load_ca(d):
+    from .output import read_timeseries
+
+    summary = _summary(d)
+    if (d / "ensemble.csv").is_file():
+        e = read_timeseries(d / "ensemble.csv")
+        runs = int(summary.get("runs", 0)) or len(sorted(d.glob("run-*")))
+        first = sorted(d.glob("run-*"))
+        agents = _load_npz(first[0] / "agents.npz") if first else None
+        return _CA(t=e["t"], evacuated=e["mean_evacuated"], std=e["std_evacuated"] if runs > 1 else None, runs=runs,
+                   agents=agents, summary=summary)
+    ts = read_timeseries(d / "timeseries.csv")
+    return _CA(t=ts["t"], evacuated=ts["evacuated"], std=None, runs=1, agents=_load_npz(d / "agents.npz"),
+               summary=summary)
+
+
+def _figure(**kw):
+    from matplotlib.figure import Figure
+
+    return Figure(**kw)
+
+
+def _save(fig, path, dpi):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return path
+
+
+def _drop_none(obj):
+    if isinstance(obj, dict):
+        return {k: _drop_none(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, list):
+        return [_drop_none(v) for v in obj]
+    return obj
+
+
+def _ca_masks(summary):
+    """``(wall, exit, extent)`` of the automaton's lattice rebuilt from a summary's parameters, or None."""
+    from .scene import SceneError, parse_scene
+
+    try:
+        from baselines.ca import ca_lattice
+
+        scene = parse_scene(_drop_none(summary["parameters"]), source=str(summary.get("scene", "<summary>")))
+        g, _ = ca_lattice(scene)
+    except (SceneError, KeyError, TypeError, ValueError, OSError):
+        return None
+    return g.solid, g.exit, [g.x0, g.x0 + g.nx * g.h, g.y0, g.y0 + g.ny * g.h]
+
+
+def _default_times(fv, ca, n=4):
+    """``n`` times from 0 to the 90 % evacuation time (the continuum's when there is one), else ``t_end``."""
+    t90 = None
+    if fv is not None:
+        t90 = (fv.summary.get("evacuation_times") or {}).get("90%")
+        t_last = float(fv.ts["t"][-1])
+    else:
+        et = (ca.summary.get("evacuation_times") or {}).get("90%")
+        t90 = et.get("mean") if isinstance(et, dict) else et
+        t_last = float(ca.t[-1])
+    end = t90 if t90 is not None else t_last
+    return list(np.linspace(0.0, min(end, t_last), n))
+
+
+def _nearest(ts, t):
+    return int(np.argmin(np.abs(np.asarray(ts) - t)))
+
+
+def _map_rgba(wall, exit, floor_rgba=(0, 0, 0, 0)):
+    rgba = np.zeros((*wall.shape, 4))
+    rgba[...] = floor_rgba
+    rgba[wall] = WALL_RGBA
+    rgba[exit] = EXIT_RGBA
+    return rgba
+
+
+def _extent(fields):
+    h = float(fields["h"])
+    x, y = fields["x"], fields["y"]
+    return [float(x.min()) - h / 2, float(x.max()) + h / 2, float(y.min()) - h / 2, float(y.max()) + h / 2]
+
+
+def _fronts_at(fronts, k, kind):
+    start, frames, xy = fronts[f"{kind}_start"], fronts[f"{kind}_frame"], fronts[f"{kind}_xy"]
+    return [xy[start[c]:start[c + 1]] for c in np.flatnonzero(frames == k)]
+
+
+def _persons(ax, agents, k, cell):
+    from matplotlib.collections import EllipseCollection
+
+    off = agents["offsets"]
+    xy = agents["xy"][off[k]:off[k + 1]]
+    d = 0.8 * cell
+    ax.add_collection(EllipseCollection(widths=d, heights=d, angles=0.0, units="xy", offsets=xy,
+                                        offset_transform=ax.transData, facecolors=CA_COLOUR, edgecolors="black",
+                                        linewidths=0.3))
+    return len(xy)
+
+
+def snapshots(fv, ca, times, path, *, dpi=110):
+    """Density with fronts (continuum row) and persons (automaton row) at ``times``; returns the path."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    rows = []
+    if fv is not None and fv.fields is not None:
+        rows.append("fv")
+    if ca is not None and ca.agents is not None:
+        rows.append("ca")
+    if not rows:
+        return None
+    ncol = len(times)
+    fields = fv.fields if fv is not None else None
+    lattice = _ca_masks(ca.summary) if fields is None and "ca" in rows else None
+    if fields is not None:
+        extent = _extent(fields)
+    elif lattice is not None:
+        extent = lattice[2]
+    else:
+        b = ca.summary.get("parameters", {}).get("domain", {}).get("bounds", None)
+        xy = ca.agents["xy"]
+        if b:
+            extent = [float(b[0]), float(b[2]), float(b[1]), float(b[3])]
+        else:
+            extent = [xy[:, 0].min() - 1, xy[:, 0].max() + 1, xy[:, 1].min() - 1, xy[:, 1].max() + 1]
+    width = extent[1] - extent[0]
+    height = extent[3] - extent[2]
+    panel = 3.0
+    fig = _figure(figsize=(panel * ncol + 1.2, panel * height / width * len(rows) + 1.3), layout="constrained")
+    axes = np.atleast_2d(fig.subplots(len(rows), ncol, sharex=True, sharey=True, squeeze=False))
+    im = None
+    rho_max = None
+    for r, kind in enumerate(rows):
+        for c, t in enumerate(times):
+            ax = axes[r, c]
+            ax.set_aspect("equal")
+            ax.set_xlim(extent[0], extent[1])
+            ax.set_ylim(extent[2], extent[3])
+            if kind == "fv":
+                k = _nearest(fields["t"], t)
+                rho_max = float(fields["rho_max"])
+                shown = np.ma.masked_where(fields["wall"] | fields["exit"], fields["rho"][k])
+                im = ax.imshow(shown, origin="lower", extent=extent, vmin=0.0, vmax=rho_max, cmap="viridis",
+                               interpolation="nearest")
+                ax.imshow(_map_rgba(fields["wall"], fields["exit"]), origin="lower", extent=extent,
+                          interpolation="nearest")
+                if fv.fronts is not None:
+                    kf = _nearest(fv.fronts["t"], fields["t"][k])
+                    for front_kind, colour in (("packed", PACKED_COLOUR), ("edge", EDGE_COLOUR)):
+                        for seg in _fronts_at(fv.fronts, kf, front_kind):
+                            ax.plot(seg[:, 0], seg[:, 1], color=colour, lw=1.2)
+                label = "continuum" if "ca" in rows else None
+                ax.set_title(f"{label + ', ' if label else ''}t = {fields['t'][k]:.3g} s", fontsize=10)
+            else:
+                k = _nearest(ca.agents["t"], t)
+                if fields is not None:
+                    ax.imshow(_map_rgba(fields["wall"], fields["exit"], FLOOR_RGBA), origin="lower", extent=extent,
+                              interpolation="nearest")
+                elif lattice is not None:
+                    ax.imshow(_map_rgba(lattice[0], lattice[1], FLOOR_RGBA), origin="lower", extent=lattice[2],
+                              interpolation="nearest")
+                n = _persons(ax, ca.agents, k, float(ca.agents["cell"]))
+                ax.set_title(f"automaton, t = {ca.agents['t'][k]:.3g} s ({n} inside)", fontsize=10)
+            if r == len(rows) - 1:
+                ax.set_xlabel("x (m)")
+            if c == 0:
+                ax.set_ylabel("y (m)")
+    if im is not None:
+        fig.colorbar(im, ax=axes[0, :] if len(rows) > 1 else axes, shrink=0.9,
+                     label=f"density (persons/m²), 0 to rho_max = {rho_max:g}")
+    handles = [Patch(color=WALL_RGBA, label="wall"), Patch(color=EXIT_RGBA, label="exit")]
+    if fields is None and lattice is None:
+        handles = []
+    if "fv" in rows and fv.fronts is not None:
+        handles = [Line2D([], [], color=PACKED_COLOUR, lw=1.5, label="packed front (rho = rho_max)"),
+                   Line2D([], [], color="0.5", lw=1.5, label="crowd edge (white)")] + handles
+    if "ca" in rows:
+        handles.append(Line2D([], [], ls="", marker="o", color=CA_COLOUR, markeredgecolor="black",
+                              label="automaton: a person"))
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8, frameon=False)
+    title = "Density, packed front and crowd edge" if rows == ["fv"] else \
+        "Persons of the automaton" if rows == ["ca"] else "Continuum density (top) and automaton persons (bottom)"
+    fig.suptitle(title)
+    return _save(fig, path, dpi)
+
+
+def _ca_flow(t, evacuated):
+    t = np.asarray(t, float)
+    e = np.asarray(evacuated, float)
+    flow = np.zeros_like(e)
+    dt = np.diff(t)
+    flow[1:] = np.where(dt > 0, np.diff(e) / np.where(dt > 0, dt, 1.0), 0.0)
+    return flow
+
+
+def evacuation(fv, ca, path, *, dpi=110, table=None):
+    """Evacuated persons over time, both models overlaid (and their difference for a comparison)."""
+    both = fv is not None and ca is not None
+    fig = _figure(figsize=(7.0, 5.6 if both else 4.0), layout="constrained")
+    if both:
+        ax, axd = fig.subplots(2, 1, sharex=True, height_ratios=[3, 1.3])
+    else:
+        ax, axd = fig.subplots(1, 1), None
+    if fv is not None:
+        ax.plot(fv.ts["t"], fv.ts["evacuated"], color=FV_COLOUR, lw=2, label="continuum model")
+        ax.axhline(fv.ts["inside"][0] + fv.ts["evacuated"][0], color=FV_COLOUR, lw=0.8, ls=":",
+                   label="continuum: initial crowd")
+    if ca is not None:
+        label = "automaton" if ca.std is None else f"automaton, mean of {ca.runs} runs"
+        ax.plot(ca.t, ca.evacuated, color=CA_COLOUR, lw=2, drawstyle="steps-post" if ca.std is None else "default",
+                label=label)
+        n0 = ca.summary.get("initial_persons")
+        if isinstance(n0, list) and n0:
+            n0 = float(np.mean(n0))
+        if isinstance(n0, (int, float)):
+            ax.axhline(n0, color=CA_COLOUR, lw=0.8, ls=":",
+                       label="automaton: initial crowd" + (" (mean)" if ca.std is not None else ""))
+        if ca.std is not None:
+            ax.fill_between(ca.t, ca.evacuated - ca.std, ca.evacuated + ca.std, color=CA_COLOUR, alpha=0.25, lw=0,
+                            label="automaton: mean ± 1 std")
+    ax.set_ylabel("evacuated (persons)")
+    ax.set_title("Evacuation curves" if both else "Evacuated persons")
+    ax.grid(alpha=0.3)
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="lower right", fontsize=9)
+    if axd is not None and table is not None:
+        axd.plot(table["t"], table["difference"], color="black", lw=1.5)
+        axd.axhline(0.0, color="0.5", lw=0.8)
+        axd.set_ylabel("difference\n(persons)")
+        axd.set_title("continuum − automaton (mean)", fontsize=10)
+        axd.grid(alpha=0.3)
+        axd.set_xlabel("time (s)")
+    else:
+        ax.set_xlabel("time (s)")
+    ax.set_xlim(left=0)
+    return _save(fig, path, dpi)
+
+
+def exit_flow(fv, ca, path, *, dpi=110):
+    """Persons per second through the exits, over the interval before each output."""
+    fig = _figure(figsize=(7.0, 3.8), layout="constrained")
+    ax = fig.subplots()
+    if fv is not None:
+        flow = fv.ts["exit_flow"] if "exit_flow" in fv.ts else _ca_flow(fv.ts["t"], fv.ts["evacuated"])
+        ax.plot(fv.ts["t"], flow, color=FV_COLOUR, lw=2, drawstyle="steps-pre", label="continuum model")
+    if ca is not None:
+        label = "automaton" if ca.std is None else f"automaton, mean of {ca.runs} runs"
+        ax.plot(ca.t, _ca_flow(ca.t, ca.evacuated), color=CA_COLOUR, lw=2, drawstyle="steps-pre", label=label)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("exit flow (persons/s)")
+    ax.set_title("Exit flow (over the interval before each output)")
+    ax.grid(alpha=0.3)
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="upper right", fontsize=9)
+    return _save(fig, path, dpi)
+
+
+def plot_folder(folder, out=None, *, times=None, dpi=110):
+    """Write the figures of an output folder into ``out`` (default: the folder); returns the paths."""
+    d = Path(folder)
+    kind = folder_kind(d)
+    if kind is None:
+        raise PlotError(f"{d}: not a crowdfv output folder (no timeseries.csv, ensemble.csv or comparison.csv)")
+    out = Path(out) if out is not None else d
+    fv = ca = table = None
+    if kind == "compare":
+        from .output import read_timeseries
+
+        fv = _load_fv(d / "fv")
+        ca = _load_ca(d / "ca")
+        table = read_timeseries(d / "comparison.csv")
+    elif kind == "fv":
+        fv = _load_fv(d)
+    else:
+        ca = _load_ca(d)
+    times = list(times) if times else _default_times(fv, ca)
+    written = []
+    p = snapshots(fv, ca, times, out / "snapshots.png", dpi=dpi)
+    if p is not None:
+        written.append(p)
+    written.append(evacuation(fv, ca, out / "evacuation.png", dpi=dpi, table=table))
+    written.append(exit_flow(fv, ca, out / "exit_flow.png", dpi=dpi))
+    return written

@@ -1,0 +1,379 @@
+"""Rerun recordings of the continuum model and the automaton (``--record FILE.rrd``).
+
+Importing this module imports ``rerun``; the command line imports it only
+when a recording is asked for, so a run without ``--record`` never loads
+Rerun. Nothing here is called from the numerics: the recorders are output
+handlers (``start``, ``output``, ``finish``) passed to
+:meth:`crowdfv.Simulation.run` and :func:`baselines.ca.run_ca`, and they
+log into an explicit :class:`rerun.RecordingStream` (never the global one).
+
+Layout of a recording
+---------------------
+One timeline, ``time`` (a duration: seconds of simulated time), shared by
+both models. The 2D views are in metres with y pointing down (Rerun's 2D
+convention): a point ``(x, y)`` of the scene is logged at ``(x, -y)``.
+
+Continuum model (``/fv``):
+
+- ``/fv/density``: ``DepthImage`` of rho, quantised to ``uint8`` over
+  ``[0, rho_max]`` (``raw = round(255 rho / rho_max)``, step
+  ``rho_max / 255``, error at most half a step; ``meter = 255 / rho_max`` so
+  the viewer reads persons/m^2 as "metres"), colormap viridis with the fixed
+  range ``[0, rho_max]``;
+- ``/fv/pressure``: ``DepthImage`` of p (m^2/s), ``uint16`` over
+  ``[0, max p of the frame]`` (step ``max p / 65535``; the frame's scale is
+  its ``meter``), colormap inferno;
+- ``/fv/map`` (static): walls grey, exits red, floor transparent;
+- ``/fv/fronts/packed``, ``/fv/fronts/edge``: ``LineStrips2D`` of the
+  packed zone's boundary and the crowd's edge (:meth:`Simulation.fronts`);
+- ``/fv/series/{inside,evacuated,exit_flow,congested_area,lcp_iterations}``:
+  ``Scalars`` at every output (``lcp_iterations``: active-set iterations
+  since the previous output).
+
+Automaton (``/ca``):
+
+- ``/ca/persons``: ``Points2D`` at the occupied cells' centres;
+- ``/ca/density``: the occupancy coarse-grained to persons/m^2 on the
+  continuum's grid (:func:`crowdfv.compare.coarse_grained_density`), same
+  quantisation as ``/fv/density`` over ``[0, rho_max]`` with the
+  automaton's ``rho_max = 1 / ca.cell^2``;
+- ``/ca/map`` (static): the CA lattice's walls and exits;
+- ``/ca/series/{inside,evacuated,exit_flow,congested_area}``;
+- ``/ca/ensemble/{mean,lower,upper}``: the ensemble's mean evacuated and
+  mean -/+ one standard deviation (``--runs N > 1``; the recorded persons
+  are those of the first run).
+
+Images, fronts and persons are logged every ``record_every`` seconds (the
+first output at or after each multiple, and the last output), the scalars
+at every output. The default blueprint (saved in the file) puts the
+continuum on the left (tabs: density, pressure), the automaton on the
+right, and the curves of both below (tabs: evacuated, exit flow, inside,
+congested area, LCP iterations).
+
+Examples
+--------
+>>> import numpy as np
+>>> q = quantise(np.array([0.0, 1.0, 2.5, 5.0]), 5.0)
+>>> q.dtype, q.tolist(), dequantise(q, 5.0).round(4).tolist()
+(dtype('uint8'), [0, 51, 128, 255], [0.0, 1.0, 2.5098, 5.0])
+>>> quantisation_step(5.0)
+0.0196078431372549
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+__all__ = ["quantise", "dequantise", "quantisation_step", "Recording", "FVRecorder", "CARecorder", "blueprint",
+           "TIMELINE", "DENSITY_DTYPE", "PRESSURE_DTYPE", "FV_SERIES", "CA_SERIES"]
+
+#: the timeline shared by both models: seconds of simulated time
+TIMELINE = "time"
+DENSITY_DTYPE = np.uint8
+PRESSURE_DTYPE = np.uint16
+FV_SERIES = ("inside", "evacuated", "exit_flow", "congested_area", "lcp_iterations")
+CA_SERIES = ("inside", "evacuated", "exit_flow", "congested_area")
+
+FV_COLOUR = (31, 119, 180)
+CA_COLOUR = (255, 127, 14)
+PACKED_COLOUR = (255, 140, 0)
+EDGE_COLOUR = (255, 255, 255)
+WALL_COLOUR = (90, 90, 90, 255)
+EXIT_COLOUR = (214, 39, 40, 255)
+PERSON_COLOUR = (255, 255, 255)
+
+_SERIES_TITLES = {
+    "evacuated": "Evacuated (persons)",
+    "exit_flow": "Exit flow (persons/s)",
+    "inside": "Inside (persons)",
+    "congested_area": "Congested area (m²)",
+    "lcp_iterations": "LCP iterations per output",
+}
+
+
+def quantise(values, vmax, dtype=DENSITY_DTYPE):
+    """``round(levels * clip(values, 0, vmax) / vmax)`` as ``dtype`` (levels = its largest value)."""
+    levels = np.iinfo(dtype).max
+    v = np.asarray(values, dtype=float)
+    if not vmax > 0:
+        return np.zeros(v.shape, dtype=dtype)
+    return np.rint(np.clip(v, 0.0, vmax) * (levels / vmax)).astype(dtype)
+
+
+def dequantise(q, vmax, dtype=None):
+    """Inverse of :func:`quantise`: ``q * vmax / levels``."""
+    q = np.asarray(q)
+    levels = np.iinfo(dtype or q.dtype).max
+    return q.astype(float) * (vmax / levels)
+
+
+def quantisation_step(vmax, dtype=DENSITY_DTYPE):
+    """Spacing of the quantised values, ``vmax / levels`` (the error is at most half of it)."""
+    return vmax / np.iinfo(dtype).max
+
+
+def view_xy(xy):
+    """Scene metres ``(x, y)`` -> the 2D views' ``(x, -y)`` (Rerun's 2D y axis points down)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    return np.column_stack([xy[:, 0], -xy[:, 1]]).astype(np.float32)
+
+
+def _flip(a):
+    """Row = y upwards -> image rows from the top."""
+    return np.ascontiguousarray(np.asarray(a)[::-1])
+
+
+def _grid_transform(grid):
+    """Places an image of ``grid`` (rows flipped) in the views' metres."""
+    top = grid.y0 + grid.ny * grid.h
+    return rr.Transform3D(translation=[grid.x0, -top, 0.0], scale=[grid.h, grid.h, 1.0])
+
+
+def _map_image(grid):
+    rgba = np.zeros((*grid.shape, 4), dtype=np.uint8)
+    rgba[grid.solid] = WALL_COLOUR
+    rgba[grid.exit] = EXIT_COLOUR
+    return rr.Image(_flip(rgba), color_model="RGBA", draw_order=5.0)
+
+
+def _density_image(rho, rho_max, dtype=DENSITY_DTYPE):
+    levels = np.iinfo(dtype).max
+    return rr.DepthImage(_flip(quantise(rho, rho_max, dtype)), meter=levels / rho_max, colormap="viridis",
+                         depth_range=(0.0, float(levels)), draw_order=0.0)
+
+
+class _Cadence:
+    """Decides which outputs carry frames: the first at or after each multiple of ``every``, and the last."""
+
+    def __init__(self, every, t_end):
+        self.every = every
+        self.t_end = t_end
+        self.next = 0.0
+
+    def due(self, t):
+        tol = 1e-9 * max(1.0, abs(t))
+        last = t >= self.t_end - tol
+        if self.every is None:
+            return True
+        if t >= self.next - tol or last:
+            self.next = (math.floor(t / self.every + 1e-9) + 1) * self.every
+            return True
+        return False
+
+
+class Recording:
+    """A :class:`rerun.RecordingStream` saving to ``path`` with a default blueprint; a context manager.
+
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     with Recording(pathlib.Path(d) / "x.rrd", blueprint=blueprint(fv=True, ca=False)) as rec:
+    ...         rec.stream.set_time(TIMELINE, duration=0.0)
+    ...     (pathlib.Path(d) / "x.rrd").stat().st_size > 0
+    True
+    """
+
+    def __init__(self, path, *, blueprint=None, name=None, application_id="crowdfv"):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # chunks are cut by size only (2 MiB of rows), not every 200 ms: a chunk costs a few kB of
+        # schema, so the default ticks made the small example's file twice as big
+        batcher = rr.ChunkBatcherConfig(flush_tick=3600.0, flush_num_bytes=2 * 2**20)
+        self.stream = rr.RecordingStream(application_id, batcher_config=batcher)
+        self.stream.set_log_time_enabled(False)   # the simulated "time" is the only timeline
+        self.stream.set_log_tick_enabled(False)
+        self.stream.save(self.path, default_blueprint=blueprint)
+        if name:
+            self.stream.send_recording_name(name)
+
+    def close(self):
+        if self.stream is not None:
+            self.stream.flush()
+            self.stream.disconnect()
+            self.stream = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+class FVRecorder:
+    """Output handler logging the continuum run into ``stream`` (see the module docstring for the entities).
+
+    Parameters
+    ----------
+    stream : rerun.RecordingStream
+    every : float, optional
+        Seconds between image frames (default: every output).
+    prefix : str
+        Entity path of the model (default ``/fv``).
+    """
+
+    def __init__(self, stream, *, every=None, prefix="/fv"):
+        self.rec = stream
+        self.every = every
+        self.prefix = prefix
+        self.frame_times = []
+
+    def start(self, sim):
+        rec, p, g = self.rec, self.prefix, sim.grid
+        self.frame_times = []
+        self._cadence = _Cadence(self.every, sim.scene.run.t_end)
+        self._lcp = sim.counters["lcp_iterations"]
+        for name in ("density", "pressure", "map"):
+            rec.log(f"{p}/{name}", _grid_transform(g), static=True)
+        rec.log(f"{p}/map", _map_image(g), static=True)
+        for name in FV_SERIES:
+            rec.log(f"{p}/series/{name}", rr.SeriesLines(names=f"continuum {name.replace('_', ' ')}",
+                                                          colors=[FV_COLOUR], widths=[2.0]), static=True)
+
+    def output(self, sim, row):
+        rec, p = self.rec, self.prefix
+        rec.set_time(TIMELINE, duration=float(row["t"]))
+        lcp = row["lcp_iterations"] - self._lcp
+        self._lcp = row["lcp_iterations"]
+        values = {"inside": row["inside"], "evacuated": row["evacuated"], "exit_flow": row["exit_flow"],
+                  "congested_area": row["congested_area"], "lcp_iterations": lcp}
+        for name in FV_SERIES:
+            rec.log(f"{p}/series/{name}", rr.Scalars(float(values[name])))
+        if not self._cadence.due(float(row["t"])):
+            return
+        self.frame_times.append(float(row["t"]))
+        rec.log(f"{p}/density", _density_image(sim.rho, sim.rho_max))
+        pmax = float(sim.p.max(initial=0.0))
+        levels = np.iinfo(PRESSURE_DTYPE).max
+        scale = pmax if pmax > 0 else 1.0
+        rec.log(f"{p}/pressure", rr.DepthImage(_flip(quantise(sim.p, scale, PRESSURE_DTYPE)), meter=levels / scale,
+                                                colormap="inferno", depth_range=(0.0, float(levels)), draw_order=0.0))
+        fr = sim.fronts()
+        for kind, colour in (("packed", PACKED_COLOUR), ("edge", EDGE_COLOUR)):
+            strips = [view_xy(c) for c in getattr(fr, kind)]
+            rec.log(f"{p}/fronts/{kind}", rr.LineStrips2D(strips, colors=[colour] * len(strips),
+                                                           radii=[-1.5] * len(strips), draw_order=20.0))
+
+    def finish(self, sim, summary):
+        pass
+
+
+class CARecorder:
+    """Output handler logging an automaton run (:func:`baselines.ca.run_ca` ``handlers=``) into ``stream``.
+
+    Parameters
+    ----------
+    stream : rerun.RecordingStream
+    every : float, optional
+        Seconds between frames (default: every output row).
+    grid : crowdfv.grid.Grid, optional
+        The continuum grid of the coarse-grained density (default: built from the scene).
+    prefix : str
+        Entity path of the model (default ``/ca``).
+    """
+
+    def __init__(self, stream, *, every=None, grid=None, prefix="/ca"):
+        self.rec = stream
+        self.every = every
+        self.grid = grid
+        self.prefix = prefix
+        self.frame_times = []
+
+    def start(self, sim):
+        from .grid import build_grid
+
+        rec, p = self.rec, self.prefix
+        if self.grid is None:
+            self.grid = build_grid(sim.scene)
+        self.rho_max = 1.0 / sim.grid.cell_area
+        self.frame_times = []
+        self._cadence = _Cadence(self.every, sim.scene.run.t_end)
+        self._prev = None
+        rec.log(f"{p}/density", _grid_transform(self.grid), static=True)
+        rec.log(f"{p}/map", _grid_transform(sim.grid), static=True)
+        rec.log(f"{p}/map", _map_image(sim.grid), static=True)
+        for name in CA_SERIES:
+            rec.log(f"{p}/series/{name}", rr.SeriesLines(names=f"automaton {name.replace('_', ' ')}",
+                                                          colors=[CA_COLOUR], widths=[2.0]), static=True)
+
+    def output(self, sim, row):
+        from .compare import coarse_grained_density
+
+        rec, p = self.rec, self.prefix
+        t = float(row["t"])
+        rec.set_time(TIMELINE, duration=t)
+        flow = 0.0
+        if self._prev is not None and t > self._prev[0]:
+            flow = (row["evacuated"] - self._prev[1]) / (t - self._prev[0])
+        self._prev = (t, row["evacuated"])
+        values = {"inside": row["inside"], "evacuated": row["evacuated"], "exit_flow": flow,
+                  "congested_area": row["congested_area"]}
+        for name in CA_SERIES:
+            rec.log(f"{p}/series/{name}", rr.Scalars(float(values[name])))
+        if not self._cadence.due(t):
+            return
+        self.frame_times.append(t)
+        rho = coarse_grained_density(sim.occupancy, sim.grid, self.grid)
+        rec.log(f"{p}/density", _density_image(rho, self.rho_max))
+        xy = sim.positions()
+        rec.log(f"{p}/persons", rr.Points2D(view_xy(xy), radii=0.35 * sim.grid.h, colors=[PERSON_COLOUR],
+                                            draw_order=30.0))
+
+    def finish(self, sim, summary):
+        pass
+
+    def ensemble(self, t, mean, std):
+        """Log the ensemble's mean evacuated and mean -/+ std (``/ca/ensemble/{mean,lower,upper}``)."""
+        rec, p = self.rec, self.prefix
+        t = np.asarray(t, dtype=float)
+        styles = {"mean": ("automaton mean", 2.0), "lower": ("automaton mean - std", 1.0),
+                  "upper": ("automaton mean + std", 1.0)}
+        vals = {"mean": mean, "lower": np.asarray(mean) - std, "upper": np.asarray(mean) + std}
+        for name, (label, width) in styles.items():
+            rec.log(f"{p}/ensemble/{name}", rr.SeriesLines(names=label, colors=[CA_COLOUR], widths=[width]),
+                    static=True)
+            rec.send_columns(f"{p}/ensemble/{name}", indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+                             columns=rr.Scalars.columns(scalars=np.asarray(vals[name], dtype=float)))
+
+
+def _bounds(scene):
+    x0, y0, x1, y1 = scene.domain.bounds
+    return rrb.VisualBounds2D(x_range=[x0, x1], y_range=[-y1, -y0])
+
+
+def blueprint(*, fv=True, ca=True, scene=None):
+    """The default layout: continuum left (density / pressure tabs), automaton right, curves below.
+
+    With one model only, its view(s) above and its curves below.
+    """
+    bounds = {"visual_bounds": _bounds(scene)} if scene is not None else {}
+    top = []
+    if fv:
+        top.append(rrb.Tabs(
+            rrb.Spatial2DView(name="Continuum: density (persons/m²)", origin="/fv",
+                              contents=["+ /fv/density", "+ /fv/map", "+ /fv/fronts/**"], **bounds),
+            rrb.Spatial2DView(name="Continuum: pressure (m²/s)", origin="/fv",
+                              contents=["+ /fv/pressure", "+ /fv/map", "+ /fv/fronts/**"], **bounds),
+            name="Continuum model"))
+    if ca:
+        top.append(rrb.Spatial2DView(name="Automaton: persons, density (persons/m²)", origin="/ca",
+                                     contents=["+ /ca/density", "+ /ca/map", "+ /ca/persons"], **bounds))
+    names = list(FV_SERIES if fv else CA_SERIES)
+    plots = []
+    for name in names:
+        contents = []
+        if fv and name in FV_SERIES:
+            contents.append(f"+ /fv/series/{name}")
+        if ca and name in CA_SERIES:
+            contents.append(f"+ /ca/series/{name}")
+            if name == "evacuated":
+                contents.append("+ /ca/ensemble/**")
+        plots.append(rrb.TimeSeriesView(name=_SERIES_TITLES[name], origin="/", contents=contents))
+    layout = rrb.Vertical(rrb.Horizontal(*top) if len(top) > 1 else top[0], rrb.Tabs(*plots, active_tab=0),
+                          row_shares=[3, 2])
+    return rrb.Blueprint(layout, rrb.TimePanel(timeline=TIMELINE), rrb.BlueprintPanel(state="collapsed"),
+                         rrb.SelectionPanel(state="collapsed"))
