@@ -51,7 +51,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .grid import Grid
+from .grid import Grid, face_neighbours
 
 __all__ = [
     "CongestionOperator",
@@ -114,7 +114,12 @@ def kkt_residual(z, w):
 class CongestionOperator:
     """The floor's Laplacian ``L`` with Dirichlet exit faces, and the maps to the grid.
 
-    ``rows`` maps each grid cell to its row (``-1`` off the floor).
+    Rows: the floor cells, then the capped exit cells that touch the floor (door
+    capacity, :class:`~crowdfv.scene.ExitSpec`). An uncapped exit is a Dirichlet
+    face (p = 0). A capped exit cell is an unknown of the same LCP: its "room" is
+    what the door may still pass this step, ``capacity * width * dt``, and its
+    pressure pushes the excess back onto the floor. ``rows`` maps each grid cell
+    to its row (``-1`` elsewhere).
     """
 
     L: sp.csr_matrix
@@ -124,27 +129,35 @@ class CongestionOperator:
     closed: tuple
     shape: tuple
     red: np.ndarray
+    #: per row: True for capped exit rows
+    capped: np.ndarray
+    #: per row: door width (m) of a capped exit row (its floor faces times h), 0 for floor rows
+    door_width: np.ndarray
+    #: per row: door capacity, persons/(m s) (0 for floor rows)
+    capacity: np.ndarray
 
     @classmethod
     def from_grid(cls, grid: Grid) -> "CongestionOperator":
         floor = grid.floor
         ny, nx = floor.shape
+        capped_cells = grid.capped & face_neighbours(floor)
+        unknown = floor | capped_cells
         rows = np.full(floor.shape, -1, dtype=np.int64)
-        cells = np.flatnonzero(floor.ravel())
+        cells = np.concatenate([np.flatnonzero(floor.ravel()), np.flatnonzero(capped_cells.ravel())])
         n = cells.size
         rows.ravel()[cells] = np.arange(n)
         diag = np.zeros(floor.shape)
         exit_faces = np.zeros(floor.shape)
         ii, jj = [], []
-        # floor-floor faces
-        ff_x = floor[:, :-1] & floor[:, 1:]
-        ff_y = floor[:-1, :] & floor[1:, :]
-        ii.append(rows[:, :-1][ff_x]); jj.append(rows[:, 1:][ff_x])
-        ii.append(rows[:-1, :][ff_y]); jj.append(rows[1:, :][ff_y])
-        diag[:, :-1] += ff_x; diag[:, 1:] += ff_x
-        diag[:-1, :] += ff_y; diag[1:, :] += ff_y
-        # floor-exit faces (Dirichlet p = 0 on the exit side)
-        ex = grid.exit
+        # open faces between unknowns: floor-floor and floor-(capped exit); exit-exit faces carry nothing
+        for a, b in ((np.s_[:, :-1], np.s_[:, 1:]), (np.s_[:-1, :], np.s_[1:, :])):
+            open_ = unknown[a] & unknown[b] & (floor[a] | floor[b])
+            ii.append(rows[a][open_])
+            jj.append(rows[b][open_])
+            diag[a] += open_
+            diag[b] += open_
+        # floor-(uncapped exit) faces: Dirichlet p = 0 on the exit side
+        ex = grid.exit & ~grid.capped
         exit_faces[:, :-1] += floor[:, :-1] & ex[:, 1:]
         exit_faces[:, 1:] += floor[:, 1:] & ex[:, :-1]
         exit_faces[:-1, :] += floor[:-1, :] & ex[1:, :]
@@ -158,33 +171,48 @@ class CongestionOperator:
             shape=(n, n),
         ).tocsr()
         ef = exit_faces.ravel()[cells]
+        capped = capped_cells.ravel()[cells]
+        width = np.where(capped, diag.ravel()[cells] * grid.h, 0.0)
+        cap = np.zeros(n) if grid.capacity is None else np.where(capped, grid.capacity.ravel()[cells], 0.0)
         ncomp, labels = connected_components(L, directed=False)
         has_exit = np.bincount(labels, weights=ef, minlength=ncomp) > 0
         closed = tuple(np.flatnonzero(labels == k) for k in np.flatnonzero(~has_exit))
         jj, ii = np.divmod(cells, nx)
         return cls(L=L, rows=rows, cells=cells, exit_faces=ef, closed=closed, shape=floor.shape,
-                   red=((ii + jj) % 2 == 0))
+                   red=((ii + jj) % 2 == 0), capped=capped, door_width=width, capacity=cap)
 
     @property
     def n(self):
         return self.cells.size
 
+    @property
+    def has_capacity(self):
+        return bool(self.capped.any())
+
     def gather(self, field2d):
-        """Floor values of a grid field, in row order."""
+        """Values of a grid field on the rows (floor cells, then capped exit cells)."""
         return field2d.ravel()[self.cells]
 
     def scatter(self, values, *, fill=0.0):
-        """A grid field from floor values."""
+        """A grid field from row values."""
         out = np.full(self.shape, fill, dtype=float)
         out.ravel()[self.cells] = values
         return out
 
     def apply(self, z):
-        """Density change of the floor cells, ``-L z``."""
+        """Density change of the rows, ``-L z``."""
         return -(self.L @ z)
 
-    def problem(self, rho_star_floor, *, rho_max, tol=1e-11) -> LCPProblem:
-        return LCPProblem(M=self.L, c=rho_max - rho_star_floor, closed=self.closed, tol=tol * rho_max,
+    def upper(self, *, rho_max, dt, h):
+        """The bound of each row in density units: rho_max on the floor, the door's budget on capped exits."""
+        if not self.has_capacity:
+            return rho_max
+        return np.where(self.capped, self.capacity * self.door_width * dt / (h * h), rho_max)
+
+    def problem(self, rho_star_rows, *, rho_max, tol=1e-11, upper=None) -> LCPProblem:
+        """The LCP of a step: ``c = upper - rho*`` (``upper`` defaults to ``rho_max``)."""
+        bound = rho_max if upper is None else upper
+        return LCPProblem(M=self.L, c=bound - rho_star_rows, closed=self.closed, tol=tol * rho_max,
                           red=self.red)
 
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from .scene import Scene, SceneError
 
-__all__ = ["Grid", "build_grid", "initial_density", "fipy_face_vector", "MAP_LEGEND", "read_floor_plan"]
+__all__ = ["Grid", "build_grid", "face_neighbours", "initial_density", "fipy_face_vector", "MAP_LEGEND", "read_floor_plan"]
 
 #: Colour legend of PNG floor plans (``[domain] map``), as in cromosim:
 #: white floor, black walls, red exits. Other colours are an error.
@@ -52,6 +52,15 @@ class Grid:
     floor: np.ndarray
     exit: np.ndarray
     source: str = "<grid>"
+    #: door capacity (persons per metre per second) of each exit cell; nan: uncapped (p = 0)
+    capacity: np.ndarray | None = None
+
+    @property
+    def capped(self):
+        """Exit cells with a door capacity."""
+        if self.capacity is None:
+            return np.zeros(self.shape, dtype=bool)
+        return self.exit & np.isfinite(self.capacity)
 
     @property
     def shape(self):
@@ -171,20 +180,26 @@ def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
         base_floor = base_floor & _union(d.floor, xc, yc) if d.map is not None else _union(d.floor, xc, yc)
 
     exit = map_exit.copy()
+    capacity = None
     for k, e in enumerate(d.exit):
         cells = e.shape.contains(xc, yc) & in_box
         if not cells.any():
             raise SceneError(src, f"domain.exit[{k}]", f"covers no cell centre at cell = {h:g} m "
                              "(the exit vanishes from the grid; use a smaller domain.cell)")
         exit |= cells
+        if e.capacity is not None:
+            if capacity is None:
+                capacity = np.full((ny, nx), np.nan)
+            capacity[cells] = np.fmin(capacity[cells], e.capacity)  # overlapping doors: the tighter one
     exit &= in_box
     wall = map_wall | _union(d.wall, xc, yc)
     floor = base_floor & ~wall & ~exit & in_box
-    grid = Grid(x0=float(x0), y0=float(y0), h=h, nx=nx, ny=ny, floor=floor, exit=exit, source=src)
+    grid = Grid(x0=float(x0), y0=float(y0), h=h, nx=nx, ny=ny, floor=floor, exit=exit, source=src,
+                capacity=capacity)
     if not floor.any():
         raise SceneError(src, "domain", "no floor cell is left (walls and exits cover the whole floor)")
     # an exit must touch the floor through a face, otherwise nobody can leave through it
-    touch = _face_neighbours(floor)
+    touch = face_neighbours(floor)
     for k, e in enumerate(d.exit):
         cells = e.shape.contains(xc, yc) & exit
         if not (cells & touch).any():
@@ -193,7 +208,7 @@ def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
     return grid
 
 
-def _face_neighbours(mask):
+def face_neighbours(mask):
     """Cells that share a face with a cell of ``mask``."""
     out = np.zeros_like(mask)
     out[1:, :] |= mask[:-1, :]

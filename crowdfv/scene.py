@@ -76,7 +76,13 @@ class SceneError(ValueError):
         self.source = str(source)
         self.key = key
         self.message = message
-        super().__init__(f"{self.source}: {key}: {message}" if key else f"{self.source}: {message}")
+        text = f"{self.source}: {_printable(key)}: {message}" if key else f"{self.source}: {message}"
+        super().__init__(text.replace("\r", "\\r").replace("\n", "\\n"))  # always one line
+
+
+def _printable(key):
+    """Keys as typed, but with control characters escaped (a key may come from anywhere)."""
+    return key if key.isprintable() else repr(key)[1:-1]
 
 
 # ----------------------------------------------------------------------------
@@ -84,9 +90,16 @@ class SceneError(ValueError):
 # ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ExitSpec:
-    """An absorbing exit: a shape whose cells have pressure 0 and remove people."""
+    """An absorbing exit: a shape whose cells remove people.
+
+    Without ``capacity`` (the seed model) the pressure is 0 on the exit. With a
+    ``capacity`` (persons per metre of door per second) the outflow through the
+    exit's faces is bounded by it: either the outflow is below the capacity and
+    p = 0 there, or it equals the capacity and p >= 0 there.
+    """
 
     shape: Shape
+    capacity: float | None = None
 
 
 @dataclass(frozen=True)
@@ -205,7 +218,8 @@ def _to_plain(obj):
     if isinstance(obj, (Rect, Disk, Polygon, Point)):
         return obj.to_toml()
     if isinstance(obj, (ExitSpec, Group)):
-        d = {k: _to_plain(v) for k, v in dataclasses.asdict(obj).items() if k != "shape"}
+        d = {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+             if f.name != "shape" and getattr(obj, f.name) is not None}
         return {**obj.shape.to_toml(), **d}
     if dataclasses.is_dataclass(obj):
         return {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
@@ -229,7 +243,7 @@ _SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
         "cell": ("pos", _REQUIRED),
         "floor": ("shapes", ()),
         "wall": ("shapes", ()),
-        "exit": ("shapes", ()),
+        "exit": ("shapes:capacity", ()),
         "map": ("path", None),
     },
     "crowd": {
@@ -411,8 +425,13 @@ class _Parser:
                 if dens < 0:
                     self.fail(f"{k}.density", f"must be >= 0, got {dens:g}")
                 out.append(Group(shape, dens))
-            elif key == "domain.exit":
-                out.append(ExitSpec(shape))
+            elif extra == "capacity":
+                cap = None
+                if "capacity" in table:
+                    cap = self.number(table["capacity"], f"{k}.capacity")
+                    if cap <= 0:
+                        self.fail(f"{k}.capacity", f"must be > 0 persons/(m s), got {cap:g}")
+                out.append(ExitSpec(shape, cap))
             else:
                 out.append(shape)
         return tuple(out)

@@ -145,6 +145,8 @@ class Simulation:
         self.dt_stable = tr.stable_dt(self.ux, self.uy, grid.h, cfl=scene.run.cfl,
                                       cfl_factor=getattr(self.transport, "cfl_factor", 0.5))
         self.has_exits = bool(grid.exit.any())
+        self._capped = grid.capped
+        self._absorb = grid.exit & ~self._capped
         self._op = None  # the congestion operator, built on the first packed step
         self.z = None  # last LCP solution (density units), the warm start
         self._z_older = None  # the one before, for a linear extrapolation in time
@@ -220,6 +222,7 @@ class Simulation:
             "lcp": self.counters["pressure_steps"] > 0,
             "pressure_steps": self.counters["pressure_steps"],
             "exit_accounting": self.has_exits,
+            "door_capacity": bool(self._capped.any()),
             "fronts": bool(self.scene.output.fronts),
             "lcp_fallbacks": self.counters["fallbacks"],
             "dt_halvings": self.counters["dt_halvings"],
@@ -234,17 +237,21 @@ class Simulation:
         t0 = time.perf_counter()
         rho = self.transport(self.rho, self.ux, self.uy, dt, g.h, open_x=self.open_x, open_y=self.open_y)
         out = 0.0
-        if self.has_exits:
-            out = float(rho[g.exit].sum() * g.cell_area)
-            rho[g.exit] = 0.0
+        if self.has_exits:  # uncapped exits absorb at once; capped ones wait for the projection
+            out = float(rho[self._absorb].sum() * g.cell_area)
+            rho[self._absorb] = 0.0
         self.counters["transport_seconds"] += time.perf_counter() - t0
         lcp = None
         fallback = False
         z = None
-        if rho.max(initial=0.0) > self.rho_max * (1 + 1e-12):
+        over = rho.max(initial=0.0) > self.rho_max * (1 + 1e-12)
+        if self._capped.any():
+            budget = self.operator.upper(rho_max=self.rho_max, dt=dt, h=g.h)
+            over = over or bool(np.any(self.operator.gather(rho) > budget * (1 + 1e-12)))
+        if over:
             op = self.operator
             rs = op.gather(rho)
-            problem = op.problem(rs, rho_max=self.rho_max)
+            problem = op.problem(rs, rho_max=self.rho_max, upper=op.upper(rho_max=self.rho_max, dt=dt, h=g.h))
             lcp = self.lcp_solver(problem, z0=self._warm_start(), inner=self.inner)
             if not lcp.converged:
                 fallback = True
@@ -255,6 +262,9 @@ class Simulation:
             rho.ravel()[op.cells] = rs + op.apply(z)
             if self.has_exits:
                 out += float(np.dot(op.exit_faces, z) * g.cell_area)
+        if self._capped.any():  # what the doors let through this step
+            out += float(rho[self._capped].sum() * g.cell_area)
+            rho[self._capped] = 0.0
         excess = np.where(np.isfinite(rho), np.maximum(rho - self.rho_max, -rho), np.inf)
         worst = int(np.argmax(excess))
         if excess.flat[worst] > BOUND_TOL * self.rho_max:

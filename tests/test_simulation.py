@@ -20,8 +20,10 @@ def check_state(sim, tol=1e-12):
     assert sim.rho.max() <= rho_max * (1 + 1e-9)
     assert np.all(sim.rho[~sim.grid.floor] == 0.0)
     assert sim.p.min() >= 0.0
-    # the pressure lives on the packed zone only
-    assert np.all(sim.p[sim.rho < rho_max * (1 - 1e-6)] == 0.0)
+    # the pressure lives on the packed zone only (and on doors working at their capacity)
+    g = sim.grid
+    assert np.all(sim.p[g.floor & (sim.rho < rho_max * (1 - 1e-6))] == 0.0)
+    assert np.all(sim.p[~g.floor & ~g.capped] == 0.0)
     m0 = sim.initial_mass
     assert abs(sim.inside + sim.evacuated - m0) <= 1e-12 * max(m0, 1.0)
 
