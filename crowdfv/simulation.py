@@ -145,8 +145,9 @@ class Simulation:
         self.dt_stable = tr.stable_dt(self.ux, self.uy, grid.h, cfl=scene.run.cfl,
                                       cfl_factor=getattr(self.transport, "cfl_factor", 0.5))
         self.has_exits = bool(grid.exit.any())
-        self._capped = grid.capped
-        self._absorb = grid.exit & ~self._capped
+        capped = grid.capped
+        self._capped = np.flatnonzero(capped.ravel())  # flat indices: exits are few cells, fancy-index them
+        self._absorb = np.flatnonzero((grid.exit & ~capped).ravel())
         self._op = None  # the congestion operator, built on the first packed step
         self.z = None  # last LCP solution (density units), the warm start
         self._z_older = None  # the one before, for a linear extrapolation in time
@@ -222,7 +223,7 @@ class Simulation:
             "lcp": self.counters["pressure_steps"] > 0,
             "pressure_steps": self.counters["pressure_steps"],
             "exit_accounting": self.has_exits,
-            "door_capacity": bool(self._capped.any()),
+            "door_capacity": bool(self._capped.size),
             "fronts": bool(self.scene.output.fronts),
             "lcp_fallbacks": self.counters["fallbacks"],
             "dt_halvings": self.counters["dt_halvings"],
@@ -238,14 +239,15 @@ class Simulation:
         rho = self.transport(self.rho, self.ux, self.uy, dt, g.h, open_x=self.open_x, open_y=self.open_y)
         out = 0.0
         if self.has_exits:  # uncapped exits absorb at once; capped ones wait for the projection
-            out = float(rho[self._absorb].sum() * g.cell_area)
-            rho[self._absorb] = 0.0
+            flat = rho.ravel()
+            out = float(flat[self._absorb].sum() * g.cell_area)
+            flat[self._absorb] = 0.0
         self.counters["transport_seconds"] += time.perf_counter() - t0
         lcp = None
         fallback = False
         z = None
         over = rho.max(initial=0.0) > self.rho_max * (1 + 1e-12)
-        if self._capped.any():
+        if self._capped.size:
             budget = self.operator.upper(rho_max=self.rho_max, dt=dt, h=g.h)
             over = over or bool(np.any(self.operator.gather(rho) > budget * (1 + 1e-12)))
         if over:
@@ -262,15 +264,17 @@ class Simulation:
             rho.ravel()[op.cells] = rs + op.apply(z)
             if self.has_exits:
                 out += float(np.dot(op.exit_faces, z) * g.cell_area)
-        if self._capped.any():  # what the doors let through this step
-            out += float(rho[self._capped].sum() * g.cell_area)
-            rho[self._capped] = 0.0
-        excess = np.where(np.isfinite(rho), np.maximum(rho - self.rho_max, -rho), np.inf)
-        worst = int(np.argmax(excess))
-        if excess.flat[worst] > BOUND_TOL * self.rho_max:
+        if self._capped.size:  # what the doors let through this step
+            flat = rho.ravel()
+            out += float(flat[self._capped].sum() * g.cell_area)
+            flat[self._capped] = 0.0
+        lo, hi = float(rho.min(initial=0.0)), float(rho.max(initial=0.0))
+        if not (lo >= -BOUND_TOL * self.rho_max and hi <= self.rho_max * (1 + BOUND_TOL)):  # NaN fails too
+            excess = np.where(np.isfinite(rho), np.maximum(rho - self.rho_max, -rho), np.inf)
+            worst = int(np.argmax(excess))
             j, i = np.unravel_index(worst, rho.shape)
             return None, f"rho = {rho.flat[worst]:.6g} at {self.grid.cell_at(j, i)}"
-        return (rho, out, z, lcp, fallback), None
+        return (rho, out, z, lcp, fallback, lo, hi), None
 
     def _warm_start(self):
         """Initial guess of the LCP: the last pressure, linearly extrapolated when two are known."""
@@ -293,7 +297,7 @@ class Simulation:
                                   f"dt = {dt:.3g} s (after {halvings} halvings): {why}")
             dt *= 0.5
             halvings += 1
-        rho, out, z, lcp, fallback = res
+        rho, out, z, lcp, fallback, lo, hi = res
         self.rho = rho
         self.evacuated += out
         self.t += dt
@@ -312,8 +316,8 @@ class Simulation:
         elif self.z is not None:
             self.z = self._z_older = None
             self.p = np.zeros(self.grid.shape)
-        self.max_density_seen = max(self.max_density_seen, float(rho.max(initial=0.0)))
-        self.min_density_seen = min(self.min_density_seen, float(rho.min(initial=0.0)))
+        self.max_density_seen = max(self.max_density_seen, hi)
+        self.min_density_seen = min(self.min_density_seen, lo)
         self._track_evacuation(dt)
         return StepInfo(t=self.t, dt=dt, pressure=lcp is not None, lcp=lcp, halvings=halvings, fallback=fallback)
 

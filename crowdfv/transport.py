@@ -126,19 +126,23 @@ def upwind(rho, ux, uy, dt, h, *, open_x=None, open_y=None):
     return rho - dt * divergence(fx, fy, h)
 
 
-def _limited_slopes(rho, open_lo, open_hi, limiter, axis):
-    """Limited slope of every cell along ``axis``; 0 where a neighbour face is closed."""
+def _limited_slopes(rho, open_faces, limiter, axis):
+    """Limited slope of every cell along ``axis``; 0 where a neighbour face is closed.
+
+    ``open_faces`` is the face mask along ``axis`` (shape of the face array). Only
+    interior cells can have both neighbours; the differences are views, not copies.
+    """
     d = np.diff(rho, axis=axis)  # differences across interior faces
-    a = np.zeros_like(rho)
-    b = np.zeros_like(rho)
+    s = np.zeros_like(rho)
     if axis == 1:
-        a[:, 1:] = d
-        b[:, :-1] = d
+        inner = limiter(d[:, :-1], d[:, 1:])
+        both = open_faces[:, 1:-2] & open_faces[:, 2:-1]
+        s[:, 1:-1] = np.where(both, inner, 0.0)
     else:
-        a[1:, :] = d
-        b[:-1, :] = d
-    s = limiter(a, b)
-    return np.where(open_lo & open_hi, s, 0.0)
+        inner = limiter(d[:-1, :], d[1:, :])
+        both = open_faces[1:-2, :] & open_faces[2:-1, :]
+        s[1:-1, :] = np.where(both, inner, 0.0)
+    return s
 
 
 def muscl_fluxes(rho, ux, uy, *, open_x, open_y, limiter=minmod):
@@ -149,18 +153,16 @@ def muscl_fluxes(rho, ux, uy, *, open_x, open_y, limiter=minmod):
     neighbours and so the scheme positive under :func:`stable_dt`.
     """
     ny, nx = rho.shape
-    sx = _limited_slopes(rho, open_x[:, :-1], open_x[:, 1:], limiter, axis=1)
-    sy = _limited_slopes(rho, open_y[:-1, :], open_y[1:, :], limiter, axis=0)
+    sx = _limited_slopes(rho, open_x, limiter, axis=1)
+    sy = _limited_slopes(rho, open_y, limiter, axis=0)
     fx = np.zeros((ny, nx + 1))
     u = ux[:, 1:-1]
-    left = rho[:, :-1] + 0.5 * sx[:, :-1]
-    right = rho[:, 1:] - 0.5 * sx[:, 1:]
-    fx[:, 1:-1] = np.maximum(u, 0.0) * left + np.minimum(u, 0.0) * right
+    up, um = np.maximum(u, 0.0), np.minimum(u, 0.0)
+    fx[:, 1:-1] = up * (rho[:, :-1] + 0.5 * sx[:, :-1]) + um * (rho[:, 1:] - 0.5 * sx[:, 1:])
     fy = np.zeros((ny + 1, nx))
     v = uy[1:-1, :]
-    below = rho[:-1, :] + 0.5 * sy[:-1, :]
-    above = rho[1:, :] - 0.5 * sy[1:, :]
-    fy[1:-1, :] = np.maximum(v, 0.0) * below + np.minimum(v, 0.0) * above
+    vp, vm = np.maximum(v, 0.0), np.minimum(v, 0.0)
+    fy[1:-1, :] = vp * (rho[:-1, :] + 0.5 * sy[:-1, :]) + vm * (rho[1:, :] - 0.5 * sy[1:, :])
     return fx, fy
 
 

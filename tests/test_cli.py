@@ -163,3 +163,13 @@ def test_bench_step_command_runs_on_a_small_hall(capsys):
     assert main(["bench", "step", "--n", "40", "--steps", "2"]) == 0
     out = capsys.readouterr().out
     assert "ratio crowdfv / naive" in out and "naive (cold active set, SuperLU)" in out
+
+
+def test_bench_perf_command_at_a_small_size(capsys):
+    from crowdfv.bench import bench_perf
+
+    rows = bench_perf(sizes=(250,), steps=2, out=print)
+    out = capsys.readouterr().out
+    assert "yard ms" in out and "muscl transport / upwind transport" in out
+    for r in rows:
+        assert r["packed_percent"] > 5 and r["active_set_its"] >= 1 and r["peak_rss_mb"] > 0

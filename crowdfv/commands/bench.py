@@ -10,16 +10,19 @@ from ..cli import positive_int
 
 def add_parser(sub):
     b = sub.add_parser("bench", help="benchmarks that print a table")
-    b.add_argument("which", choices=("step", "accuracy", "memory", "longrun"),
+    b.add_argument("which", choices=("step", "accuracy", "memory", "longrun", "perf"),
                    help="step: one congested step, crowdfv's solver vs a naive one; "
                         "accuracy: error vs wall time for scheme x resolution x cfl (CSV + PNG); "
                         "memory: setup, step cost and peak RSS of the hall at --n x --n cells; "
                         "longrun: mass drift and rho_max excess over --steps steps (default 10 for step, "
-                        "use --steps 10000)")
+                        "use --steps 10000); perf: per-step costs on the hall against a plain upwind step "
+                        "at --sizes")
     b.add_argument("--n", type=positive_int, default=300, help="step: cells across the hall (default 300)")
     b.add_argument("--steps", type=positive_int, default=10, help="step: timed steps (default 10)")
     b.add_argument("--out", type=Path, default=Path("results/accuracy"),
                    help="accuracy: folder for accuracy.csv and accuracy.png (default results/accuracy)")
+    b.add_argument("--sizes", type=positive_int, nargs="+", default=[250, 500, 1000, 2000],
+                   help="perf: cells across the hall, multiples of 250 (default 250 500 1000 2000)")
     b.add_argument("--quick", action="store_true", help="accuracy: coarse grids only (keeps the command working)")
     b.add_argument("--scene", action="append", choices=("annulus", "room"), default=None,
                    help="accuracy: only this scene (repeatable)")
@@ -31,6 +34,11 @@ def main(args) -> int:
         from ..bench import bench_step
 
         bench_step(n=args.n, steps=args.steps)
+        return 0
+    if args.which == "perf":
+        from ..bench import bench_perf
+
+        bench_perf(sizes=tuple(args.sizes), steps=args.steps if args.steps != 10 else 5)
         return 0
     if args.which == "longrun":
         from ..bench import bench_longrun
