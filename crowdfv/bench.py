@@ -163,12 +163,13 @@ def _median_ms(f, repeat):
     return 1e3 * float(np.median(ts))
 
 
-def perf_one(n, *, coarse=250, packed_fraction=0.12, steps=5, scheme="upwind"):
+def perf_one(n, *, coarse=None, packed_fraction=0.12, steps=5, scheme="upwind"):
     """One row of ``crowdfv bench perf``: the hall at ``n x n`` cells (see :func:`bench_perf`)."""
     import resource
 
     from .output import FieldsNPZ
 
+    coarse = coarse or min(n, 250)
     with single_threaded_blas():
         # 1. a congested state, computed on a coarse grid and copied onto this one (piecewise constant:
         #    mass and rho <= rho_max exactly); the fine run then starts its own warm starts

@@ -168,7 +168,7 @@ def test_bench_step_command_runs_on_a_small_hall(capsys):
 def test_bench_perf_command_at_a_small_size(capsys):
     from crowdfv.bench import bench_perf
 
-    rows = bench_perf(sizes=(250,), steps=2, out=print)
+    rows = bench_perf(sizes=(64,), steps=2, out=print)
     out = capsys.readouterr().out
     assert "yard ms" in out and "muscl transport / upwind transport" in out
     for r in rows:

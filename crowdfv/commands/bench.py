@@ -22,7 +22,7 @@ def add_parser(sub):
     b.add_argument("--out", type=Path, default=Path("results/accuracy"),
                    help="accuracy: folder for accuracy.csv and accuracy.png (default results/accuracy)")
     b.add_argument("--sizes", type=positive_int, nargs="+", default=[250, 500, 1000, 2000],
-                   help="perf: cells across the hall, multiples of 250 (default 250 500 1000 2000)")
+                   help="perf: cells across the hall, below 250 or multiples of 250 (default 250 500 1000 2000)")
     b.add_argument("--quick", action="store_true", help="accuracy: coarse grids only (keeps the command working)")
     b.add_argument("--scene", action="append", choices=("annulus", "room"), default=None,
                    help="accuracy: only this scene (repeatable)")
