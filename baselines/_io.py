@@ -1,7 +1,7 @@
 """Atomic output files of the baselines: CSV tables, JSON, ``.npz``.
 
-Every writer goes through :func:`atomic_write`: the data goes to a
-temporary file in the destination folder, which then replaces the target
+Every writer goes through :func:`crowdfv.output.atomic_open` (here ``atomic_write``): the
+data goes to a temporary file in the destination folder, which then replaces the target
 with :func:`os.replace`, so a reader never sees a half-written file.
 
 Examples
@@ -16,51 +16,15 @@ Examples
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
+from crowdfv.output import atomic_open as atomic_write
+from crowdfv.output import json_default
+
 __all__ = ["atomic_write", "write_csv", "write_json", "write_npz", "package_version"]
-
-
-def _file_mode():
-    """Permissions of a new file under the current umask (mkstemp would give 0o600)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-@contextlib.contextmanager
-def atomic_write(path, mode="w"):
-    """Open a temporary file next to ``path``; on success it replaces ``path``.
-
-    Parameters
-    ----------
-    path : str or Path
-        The final file.
-    mode : {"w", "wb"}
-        Text (UTF-8, ``\\n`` line ends) or binary.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        kw = {"encoding": "utf-8", "newline": "\n"} if "b" not in mode else {}
-        with os.fdopen(fd, mode, **kw) as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, _file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def _fmt(v):
@@ -84,21 +48,9 @@ def write_csv(path, header, rows):
             fh.write(",".join(_fmt(v) for v in row) + "\n")
 
 
-def _json_default(obj):
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.floating):
-        return float(obj)
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
 def write_json(path, data):
     """Write ``data`` as indented JSON (NaN is refused: use ``None``)."""
-    text = json.dumps(data, indent=2, default=_json_default, allow_nan=False)
+    text = json.dumps(data, indent=2, default=json_default, allow_nan=False)
     with atomic_write(path) as fh:
         fh.write(text + "\n")
 
@@ -110,18 +62,7 @@ def write_npz(path, **arrays):
 
 
 def package_version():
-    """``crowdfv.__version__``, else the installed metadata version, else ``"unknown"``."""
-    try:
-        import crowdfv
+    """``crowdfv.__version__`` (the package metadata version, or ``0+unknown`` in an uninstalled tree)."""
+    from crowdfv import __version__
 
-        v = getattr(crowdfv, "__version__", None)
-        if v:
-            return str(v)
-    except ImportError:  # pragma: no cover - crowdfv is this project
-        pass
-    try:
-        from importlib.metadata import PackageNotFoundError, version
-
-        return version("crowdfv")
-    except (ImportError, PackageNotFoundError):
-        return "unknown"
+    return __version__

@@ -130,14 +130,22 @@ def measure(name, *, quick=False, progress=None):
     return rows
 
 
-def preset_rows(rows):
-    """For each preset and scene, the measured rows of that preset's scheme and cfl."""
+def preset_rows(rows, base=None):
+    """Each preset's measured row per scene, at the scene's base resolution times the preset's ``refine``.
+
+    ``base``: cells across per scene (default: the middle level of the study, or its coarsest when quick).
+    """
     out = []
     for name, p in PRESETS.items():
         label = p["scheme"] if p["scheme"] == "upwind" else f"muscl/{p['limiter']}"
-        for r in rows:
-            if r["scheme"] == label and math.isclose(r["cfl"], p["cfl"]):
-                out.append({"preset": name, **r})
+        for scene in dict.fromkeys(r["scene"] for r in rows):
+            levels = sorted({r["cells_across"] for r in rows if r["scene"] == scene})
+            b = (base or {}).get(scene, levels[len(levels) // 2 - (1 if len(levels) % 2 == 0 else 0)])
+            want = b * p["refine"]
+            for r in rows:
+                if (r["scene"] == scene and r["scheme"] == label and math.isclose(r["cfl"], p["cfl"])
+                        and r["cells_across"] == want):
+                    out.append({"preset": name, **r})
     return out
 
 

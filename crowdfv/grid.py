@@ -146,7 +146,7 @@ def _union(shapes, x, y):
 
 
 def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
-    """Rasterise the scene's domain on square cells of side ``cell`` (default ``domain.cell``).
+    """Rasterise the scene's domain on square cells of side ``cell`` (default ``domain.cell / run.refine``).
 
     The mesh covers the box with ``ceil(width / h)`` by ``ceil(height / h)``
     cells; a cell whose centre falls outside the box is solid. Floor =
@@ -155,7 +155,7 @@ def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
     """
     src = scene.source
     d = scene.domain
-    h = float(cell if cell is not None else d.cell)
+    h = float(cell if cell is not None else d.cell / scene.run.refine)
     x0, y0, x1, y1 = d.bounds
     nx = max(1, math.ceil((x1 - x0) / h - 1e-9))
     ny = max(1, math.ceil((y1 - y0) / h - 1e-9))

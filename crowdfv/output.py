@@ -16,6 +16,7 @@ resolved parameters and the package version (``params_json``,
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -25,30 +26,59 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["TimeseriesCSV", "FieldsNPZ", "FrontsNPZ", "SummaryJSON", "standard_handlers", "atomic_write",
+           "atomic_path", "atomic_open", "json_default",
            "read_timeseries"]
 
 
-def atomic_write(path, write):
-    """Call ``write(tmp_path)`` then rename the temporary file onto ``path``."""
+def _file_mode():
+    """Permissions of a new file under the current umask (``mkstemp`` alone would give 0o600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """A temporary path next to ``path``; when the block succeeds it replaces ``path`` (fsync, rename).
+
+    A reader never sees a half-written file; a failed or killed write leaves the old file.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        write(tmp)
+        yield tmp
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.chmod(tmp, _file_mode())
         os.replace(tmp, path)
     except BaseException:
-        with _suppress():
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
 
 
-class _suppress:
-    def __enter__(self):
-        return self
+@contextlib.contextmanager
+def atomic_open(path, mode="w"):
+    """:func:`atomic_path` as an open file: text (UTF-8, ``\\n`` line ends) or binary (``"wb"``)."""
+    kw = {"encoding": "utf-8", "newline": "\n"} if "b" not in mode else {}
+    with atomic_path(path) as tmp, open(tmp, mode, **kw) as fh:
+        yield fh
 
-    def __exit__(self, *exc):
-        return exc[0] is not None and issubclass(exc[0], OSError)
+
+def atomic_write(path, write):
+    """Call ``write(tmp_path)`` then rename the temporary file onto ``path`` (see :func:`atomic_path`).
+
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     p = pathlib.Path(d) / "a.txt"
+    ...     atomic_write(p, lambda tmp: pathlib.Path(tmp).write_text("done"))
+    ...     p.read_text(), (p.stat().st_mode & 0o777) == _file_mode()
+    ('done', True)
+    """
+    with atomic_path(path) as tmp:
+        write(tmp)
 
 
 def _meta(sim):
@@ -224,13 +254,16 @@ class SummaryJSON:
         pass
 
     def finish(self, sim, summary):
-        text = json.dumps(summary, indent=2, default=_json_default) + "\n"
+        text = json.dumps(summary, indent=2, default=json_default) + "\n"
         atomic_write(self.path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
-def _json_default(o):
+def json_default(o):
+    """``json.dumps(..., default=json_default)``: numpy scalars and arrays, paths."""
     if isinstance(o, np.generic):
         return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -60,10 +60,12 @@ SCHEMES = ("upwind", "muscl")
 LIMITERS = ("minmod", "vanleer", "mc", "superbee")
 #: ``[run] preset``: scheme, limiter and cfl chosen from the measured speed-accuracy trade
 #: (``crowdfv bench accuracy``); keys given in ``[run]`` override the preset's.
+#: At a fixed grid a smaller cfl only adds numerical diffusion (cfl 1 is on the Pareto front
+#: everywhere), MC beats minmod, and the rest is resolution: ``accurate`` halves the cell.
 PRESETS = {
-    "fast": {"scheme": "upwind", "limiter": "minmod", "cfl": 1.0},
-    "balanced": {"scheme": "muscl", "limiter": "minmod", "cfl": 1.0},
-    "accurate": {"scheme": "muscl", "limiter": "mc", "cfl": 1.0},
+    "fast": {"scheme": "upwind", "limiter": "minmod", "cfl": 1.0, "refine": 1},
+    "balanced": {"scheme": "muscl", "limiter": "mc", "cfl": 1.0, "refine": 1},
+    "accurate": {"scheme": "muscl", "limiter": "mc", "cfl": 1.0, "refine": 2},
 }
 #: Neighbourhoods of the cellular automaton (``[ca] neighbourhood``).
 NEIGHBOURHOODS = ("von_neumann", "moore")
@@ -146,6 +148,8 @@ class RunParams:
     evacuated_tolerance: float = 1e-4
     #: how many times a step may halve dt before the run stops with an error
     max_dt_halvings: int = 8
+    #: the continuum grid's cell is domain.cell / refine
+    refine: int = 1
 
 
 @dataclass(frozen=True)
@@ -261,6 +265,7 @@ _SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
         "output_every": ("pos", 1.0),
         "evacuated_tolerance": ("fraction", 1e-4),
         "max_dt_halvings": ("int", 8),
+        "refine": ("posint", 1),
     },
     "output": {"fields": ("bool", True), "fronts": ("bool", True)},
     "fronts": {"smoothing": ("nonneg", 1.0), "edge_fraction": ("fraction", 0.5)},
@@ -321,6 +326,11 @@ class _Parser:
             return v
         if kind == "pos_or_none":
             return None if value is None else self.scalar("pos", None, value, key)
+        if kind == "posint":
+            v = self.scalar("int", None, value, key)
+            if v < 1:
+                self.fail(key, f"must be >= 1, got {v}")
+            return v
         if kind == "int":
             if isinstance(value, bool) or not isinstance(value, int):
                 self.fail(key, f"expected an integer, got {_describe(value)}")

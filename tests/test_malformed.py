@@ -8,6 +8,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from crowdfv.desired import scene_distance
 from crowdfv.grid import build_grid, initial_density
 from crowdfv.scene import SceneError, load_scene, parse_scene
+from tests.test_scene import BASE
 
 VALID = {
     "domain": {"bounds": [0.0, 0.0, 4.0, 2.0], "cell": 0.25,
@@ -89,18 +90,7 @@ def test_mutated_scenes_fail_only_with_scene_errors(data):
 @settings(max_examples=150, deadline=None)
 @given(cut=st.integers(0, 400), garbage=st.text(max_size=5))
 def test_garbled_files_fail_only_with_scene_errors(tmp_path_factory, cut, garbage):
-    text = """[domain]
-bounds = [0.0, 0.0, 4.0, 2.0]
-cell = 0.25
-[[domain.exit]]
-rect = [3.75, 0.5, 4.0, 1.5]
-[crowd]
-[[crowd.group]]
-rect = [0.0, 0.0, 1.5, 2.0]
-density = 0.5
-[run]
-t_end = 1.0
-"""
+    text = BASE  # the valid scene file of test_scene
     cut = min(cut, len(text))
     path = tmp_path_factory.mktemp("g") / "scene.toml"
     path.write_text(text[:cut] + garbage + text[cut:], encoding="utf-8")

@@ -234,3 +234,13 @@ def test_presets_set_scheme_limiter_and_cfl_unless_given():
     assert s.run.cfl == 0.3 and s.run.scheme == PRESETS["accurate"]["scheme"]
     with pytest.raises(SceneError, match=r"run\.preset: must be one of .*did you mean 'fast'"):
         parse_scene({**base, "run": {"t_end": 1, "preset": "fats"}})
+
+
+def test_refine_divides_the_cell_and_the_accurate_preset_halves_it():
+    base = {"domain": {"bounds": [0, 0, 2, 1], "cell": 0.5, "exit": [{"rect": [1.5, 0, 2, 1]}]}}
+    g = build_grid(parse_scene({**base, "run": {"t_end": 1, "preset": "accurate"}}))
+    assert g.h == 0.25 and g.shape == (4, 8)
+    g = build_grid(parse_scene({**base, "run": {"t_end": 1, "refine": 5}}))
+    assert g.h == pytest.approx(0.1)
+    with pytest.raises(SceneError, match=r"run\.refine: must be >= 1"):
+        parse_scene({**base, "run": {"t_end": 1, "refine": 0}})
