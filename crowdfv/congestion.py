@@ -46,6 +46,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -80,6 +81,8 @@ class LCPProblem:
     tol: float = 1e-11
     #: red-black colouring of the rows (grid parity), for the projected Gauss-Seidel predictor
     red: np.ndarray | None = None
+    #: the pattern of M with unit entries (neighbours), for the predictor's band
+    adjacency: sp.csr_matrix | None = None
 
 
 @dataclass(frozen=True)
@@ -203,6 +206,13 @@ class CongestionOperator:
         """Density change of the rows, ``-L z``."""
         return -(self.L @ z)
 
+    @cached_property
+    def adjacency(self):
+        """The pattern of ``L`` with unit entries (computed once: the floor does not change)."""
+        adj = self.L.copy()
+        adj.data = np.ones_like(adj.data)
+        return adj
+
     def upper(self, *, rho_max, dt, h):
         """The bound of each row in density units: rho_max on the floor, the door's budget on capped exits."""
         if not self.has_capacity:
@@ -213,7 +223,7 @@ class CongestionOperator:
         """The LCP of a step: ``c = upper - rho*`` (``upper`` defaults to ``rho_max``)."""
         bound = rho_max if upper is None else upper
         return LCPProblem(M=self.L, c=bound - rho_star_rows, closed=self.closed, tol=tol * rho_max,
-                          red=self.red)
+                          red=self.red, adjacency=self.adjacency)
 
 
 # ---------------------------------------------------------------------------
@@ -290,8 +300,10 @@ def predict(problem: LCPProblem, z0, *, sweeps=2, width=2):
         return z0
     z = np.maximum(z0, 0.0)
     act = (z > 0).astype(float)
-    adj = M.copy()
-    adj.data = np.ones_like(adj.data)
+    adj = problem.adjacency
+    if adj is None:
+        adj = M.copy()
+        adj.data = np.ones_like(adj.data)
     near_in = act.copy()
     near_out = 1.0 - act
     for _ in range(width):
