@@ -1,0 +1,65 @@
+"""``crowdfv validate {kretz,standard}``: measured bottleneck flows and the standard test cases."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..cli import UsageError, positive_int
+
+
+def add_parser(sub):
+    v = sub.add_parser(
+        "validate", help="validation: measured bottleneck flows (kretz) and the standard test cases (standard)",
+        description="kretz: the bottleneck of examples/validation/bottleneck.toml for every width of the "
+                    "measured flows (Kretz et al. 2006), with the seed model, the continuum model with a "
+                    "door capacity fitted to the data and the automaton; prints measured vs simulated flow "
+                    "and writes OUT/kretz.csv, kretz.json and kretz.png. standard: RiMEA tests 1, 6, 9, 12 and "
+                    "NIST TN 1822 test 5.2 (examples/standard/), PASS/FAIL with the measured figure; with "
+                    "--out, writes OUT/standard.csv and standard.json. A FAIL is a result, not an error: "
+                    "the exit status is 0.")
+    v.add_argument("which", choices=("kretz", "standard"), help="which validation")
+    v.add_argument("--quick", action="store_true",
+                   help="coarser grids, fewer widths and automaton runs (seconds instead of minutes)")
+    v.add_argument("--out", type=Path, default=None,
+                   help="output folder (kretz: default results/kretz; standard: no files unless given)")
+    v.add_argument("--data", type=Path, default=None, metavar="PATH",
+                   help="kretz: the measured flows (default ../shared/data/kretz2006_bottleneck_flow.tsv "
+                        "next to the repository)")
+    v.add_argument("--runs", type=positive_int, default=None,
+                   help="automaton runs (seeds 0, 1, ...) per scene (kretz: 5, quick 2; standard: 3, quick 1)")
+    v.add_argument("--case", action="append", default=None, metavar="NAME",
+                   help="standard: only this case (repeatable): rimea1, rimea6, rimea9, rimea12, nist5.2")
+    return v
+
+
+def main(args) -> int:
+    from .. import validate as val
+
+    prog = f"crowdfv validate {args.which}"
+
+    def progress(msg):
+        print(f"  {msg}", file=sys.stderr, flush=True)
+
+    if args.which == "kretz":
+        if args.case is not None:
+            raise UsageError(f"{prog}: --case is for crowdfv validate standard")
+        data = args.data if args.data is not None else val.default_data_path()
+        val.read_kretz(data)  # a missing or malformed file is a one-line error before any run
+        result = val.kretz_validation(data, quick=args.quick, runs=args.runs, progress=progress)
+        print(val.format_kretz(result))
+        out = args.out if args.out is not None else Path("results/kretz")
+        for p in val.write_kretz(result, out):
+            print(f"wrote {p}")
+        return 0
+    if args.data is not None:
+        raise UsageError(f"{prog}: --data is for crowdfv validate kretz")
+    for c in args.case or ():
+        if c not in val.CASES:
+            raise UsageError(f"{prog}: --case {c!r}: unknown case; choose from {', '.join(val.CASES)}")
+    result = val.standard_validation(quick=args.quick, runs=args.runs, cases=args.case, progress=progress)
+    print(val.format_standard(result))
+    if args.out is not None:
+        for p in val.write_standard(result, args.out):
+            print(f"wrote {p}")
+    return 0
