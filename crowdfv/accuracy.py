@@ -150,13 +150,11 @@ def preset_rows(rows, base=None):
 
 
 def plot(rows, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plot import new_figure  # a bare Figure: no pyplot, no global backend change
 
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
-    fig, axes = plt.subplots(1, len(scenes), figsize=(6 * len(scenes), 4.6), constrained_layout=True, squeeze=False)
+    fig = new_figure(figsize=(6 * len(scenes), 4.6), layout="constrained")
+    axes = fig.subplots(1, len(scenes), squeeze=False)
     markers = {"upwind": "o", "muscl/minmod": "s", "muscl/mc": "^"}
     colours = {1.0: "tab:blue", 0.5: "tab:orange", 0.25: "tab:green"}
     for ax, name in zip(axes[0], scenes):
@@ -178,7 +176,6 @@ def plot(rows, path):
         ax.legend(fontsize=8, ncol=2)
     fig.suptitle("crowdfv: speed-accuracy trade (marker size: resolution)")
     fig.savefig(path, dpi=90, format="png")
-    plt.close(fig)
 
 
 def bench_accuracy(*, out_dir, quick=False, scenes=("annulus", "room"), progress=None, out=print):

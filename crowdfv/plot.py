@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_folder", "PlotError", "folder_kind"]
+__all__ = ["new_figure", "plot_folder", "PlotError", "folder_kind"]
 
 FV_COLOUR = "tab:blue"
 CA_COLOUR = "tab:orange"
@@ -113,7 +113,8 @@ def _load_ca(d):
                summary=summary)
 
 
-def _figure(**kw):
+def new_figure(**kw):
+    """A matplotlib ``Figure`` without pyplot: no backend is chosen, no global figure list grows."""
     from matplotlib.figure import Figure
 
     return Figure(**kw)
@@ -225,7 +226,7 @@ def snapshots(fv, ca, times, path, *, dpi=110):
     width = extent[1] - extent[0]
     height = extent[3] - extent[2]
     panel = 3.0
-    fig = _figure(figsize=(panel * ncol + 1.2, panel * height / width * len(rows) + 1.3), layout="constrained")
+    fig = new_figure(figsize=(panel * ncol + 1.2, panel * height / width * len(rows) + 1.3), layout="constrained")
     axes = np.atleast_2d(fig.subplots(len(rows), ncol, sharex=True, sharey=True, squeeze=False))
     im = None
     rho_max = None
@@ -295,7 +296,7 @@ def _ca_flow(t, evacuated):
 def evacuation(fv, ca, path, *, dpi=110, table=None):
     """Evacuated persons over time, both models overlaid (and their difference for a comparison)."""
     both = fv is not None and ca is not None
-    fig = _figure(figsize=(7.0, 5.6 if both else 4.0), layout="constrained")
+    fig = new_figure(figsize=(7.0, 5.6 if both else 4.0), layout="constrained")
     if both:
         ax, axd = fig.subplots(2, 1, sharex=True, height_ratios=[3, 1.3])
     else:
@@ -337,7 +338,7 @@ def evacuation(fv, ca, path, *, dpi=110, table=None):
 
 def exit_flow(fv, ca, path, *, dpi=110):
     """Persons per second through the exits, over the interval before each output."""
-    fig = _figure(figsize=(7.0, 3.8), layout="constrained")
+    fig = new_figure(figsize=(7.0, 3.8), layout="constrained")
     ax = fig.subplots()
     if fv is not None:
         flow = fv.ts["exit_flow"] if "exit_flow" in fv.ts else _ca_flow(fv.ts["t"], fv.ts["evacuated"])

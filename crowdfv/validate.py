@@ -609,15 +609,13 @@ def write_kretz(result, out_dir):
 
 def plot_kretz(result, path):
     """Flow vs bottleneck width: the measured runs and the three models (log scale), and model / measured."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plot import new_figure  # a bare Figure: no pyplot, no global backend change
 
     rows = result["rows"]
     c = result["fit"]["capacity"]
     b = np.array([r["width_m"] for r in rows])
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
+    fig = new_figure(figsize=(11, 4.4), layout="constrained")
+    ax, ax2 = fig.subplots(1, 2)
     d = result["data"]
     ax.plot(d["width_m"], d["flow"], "o", color="k", mfc="none", label="measured (Kretz et al. 2006)")
     ax.plot(b, [r["seed_flow"] for r in rows], "s-", color="tab:red", label="continuum, seed model (no capacity)")
@@ -646,7 +644,6 @@ def plot_kretz(result, path):
     ax2.legend(fontsize=8)
     fig.suptitle(f"crowdfv {result['version']}: validation against Kretz et al. (2006)")
     fig.savefig(path, dpi=90, format="png")
-    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------
