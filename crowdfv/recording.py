@@ -247,10 +247,11 @@ class FVRecorder:
             return
         self.frame_times.append(float(row["t"]))
         rec.log(f"{p}/density", _density_image(sim.rho, sim.rho_max))
-        pmax = float(sim.p.max(initial=0.0))
+        pressure = sim.p  # derived from the LCP solution on each access: take it once
+        pmax = float(pressure.max(initial=0.0))
         levels = np.iinfo(PRESSURE_DTYPE).max
         scale = pmax if pmax > 0 else 1.0
-        rec.log(f"{p}/pressure", rr.DepthImage(_flip(quantise(sim.p, scale, PRESSURE_DTYPE)), meter=levels / scale,
+        rec.log(f"{p}/pressure", rr.DepthImage(_flip(quantise(pressure, scale, PRESSURE_DTYPE)), meter=levels / scale,
                                                 colormap="inferno", depth_range=(0.0, float(levels)), draw_order=0.0))
         fr = sim.fronts()
         for kind, colour in (("packed", PACKED_COLOUR), ("edge", EDGE_COLOUR)):

@@ -151,7 +151,7 @@ class Simulation:
         self._op = None  # the congestion operator, built on the first packed step
         self.z = None  # last LCP solution (density units), the warm start
         self._z_older = None  # the one before, for a linear extrapolation in time
-        self.p = np.zeros(grid.shape)  # last pressure, m^2/s
+        self._z_dt = None  # the step of the last LCP solution: p = z h^2 / (dt rho_max)
         self.t = 0.0
         self.steps = 0
         self.evacuated = 0.0
@@ -172,6 +172,13 @@ class Simulation:
     def inside(self):
         """Persons on the floor."""
         return float(self.rho.sum() * self.grid.cell_area)
+
+    @property
+    def p(self):
+        """Pressure of the last step (m^2/s) on the grid, from its LCP solution (0 when nothing is packed)."""
+        if self.z is None:
+            return np.zeros(self.grid.shape)
+        return self.operator.scatter(self.z * self.grid.cell_area / (self._z_dt * self.rho_max))
 
     @property
     def congested_area(self):
@@ -246,14 +253,19 @@ class Simulation:
         lcp = None
         fallback = False
         z = None
-        over = rho.max(initial=0.0) > self.rho_max * (1 + 1e-12)
-        if self._capped.size:
-            budget = self.operator.upper(rho_max=self.rho_max, dt=dt, h=g.h)
-            over = over or bool(np.any(self.operator.gather(rho) > budget * (1 + 1e-12)))
+        hi = float(rho.max(initial=0.0))
+        over = hi > self.rho_max * (1 + 1e-12)
+        budget = None
+        if self._capped.size:  # a door fed beyond its capacity needs the projection too
+            op = self.operator
+            budget = op.upper(rho_max=self.rho_max, dt=dt, h=g.h)
+            rs = op.gather(rho)
+            over = over or bool(np.any(rs > budget * (1 + 1e-12)))
         if over:
             op = self.operator
-            rs = op.gather(rho)
-            problem = op.problem(rs, rho_max=self.rho_max, upper=op.upper(rho_max=self.rho_max, dt=dt, h=g.h))
+            if budget is None:
+                rs = op.gather(rho)
+            problem = op.problem(rs, rho_max=self.rho_max, upper=budget)
             lcp = self.lcp_solver(problem, z0=self._warm_start(), inner=self.inner)
             if not lcp.converged:
                 fallback = True
@@ -268,7 +280,9 @@ class Simulation:
             flat = rho.ravel()
             out += float(flat[self._capped].sum() * g.cell_area)
             flat[self._capped] = 0.0
-        lo, hi = float(rho.min(initial=0.0)), float(rho.max(initial=0.0))
+        lo = float(rho.min(initial=0.0))
+        if over or self._capped.size:  # the projection or the doors changed rho since hi was taken
+            hi = float(rho.max(initial=0.0))
         if not (lo >= -BOUND_TOL * self.rho_max and hi <= self.rho_max * (1 + BOUND_TOL)):  # NaN fails too
             excess = np.where(np.isfinite(rho), np.maximum(rho - self.rho_max, -rho), np.inf)
             worst = int(np.argmax(excess))
@@ -312,10 +326,9 @@ class Simulation:
             self.max_kkt_residual = max(self.max_kkt_residual, lcp.residual)
             self._z_older = self.z
             self.z = z
-            self.p = self.operator.scatter(z * self.grid.cell_area / (dt * self.rho_max))
+            self._z_dt = dt
         elif self.z is not None:
-            self.z = self._z_older = None
-            self.p = np.zeros(self.grid.shape)
+            self.z = self._z_older = self._z_dt = None
         self.max_density_seen = max(self.max_density_seen, hi)
         self.min_density_seen = min(self.min_density_seen, lo)
         self._track_evacuation(dt)
@@ -414,7 +427,7 @@ class Simulation:
     # ------------------------------------------------------------------
     # state, for checkpoints
     # ------------------------------------------------------------------
-    _STATE = ("rho", "z", "_z_older", "p", "t", "steps", "evacuated", "initial_mass", "counters",
+    _STATE = ("rho", "z", "_z_older", "_z_dt", "t", "steps", "evacuated", "initial_mass", "counters",
               "max_kkt_residual", "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac")
 
     def state(self) -> dict:
