@@ -265,7 +265,7 @@ def auto_inner(M, b, x0=None, *, rows=None, atol=1e-13):
 
 
 # ---------------------------------------------------------------------------
-# LCP solvers: solver(problem, *, z0=None) -> LCPResult
+# LCP solvers: solver(problem, *, z0=None, inner=...) -> LCPResult
 # ---------------------------------------------------------------------------
 def _pin_closed(active, c, closed):
     """A closed floor component entirely active would make M singular: free its roomiest cell."""
