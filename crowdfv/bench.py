@@ -45,7 +45,7 @@ def _time_steps(sim, steps):
         t0 = time.perf_counter()
         info = sim.step()
         dt = time.perf_counter() - t0
-        t_lcp.append(sim.counters["lcp_seconds"] - c0["lcp_seconds"])
+        t_lcp.append(sim.counters["projection_seconds"] - c0["projection_seconds"])
         t_tr.append(dt - t_lcp[-1])
         its.append(info.lcp.iterations if info.lcp else 0)
     return np.array(t_tr), np.array(t_lcp), np.array(its)
@@ -195,7 +195,7 @@ def perf_one(n, *, coarse=None, packed_fraction=0.12, steps=5, scheme="upwind"):
             t0 = time.perf_counter()
             info = sim.step()
             total = time.perf_counter() - t0
-            rows["projection"].append(sim.counters["lcp_seconds"] - c0["lcp_seconds"])
+            rows["projection"].append(sim.counters["projection_seconds"] - c0["projection_seconds"])
             rows["transport"].append(sim.counters["transport_seconds"] - c0["transport_seconds"])
             rows["step"].append(total)
             rows["its"].append(info.lcp.iterations if info.lcp else 0)

@@ -24,10 +24,11 @@ An *LCP solver* is a plain function::
 
 and an *inner solver* (the linear solves of the active-set method)::
 
-    inner(M, b, x0, *, rows, atol) -> (x, iterations)
+    inner(M, b, x0, *, rows, atol, context) -> (x, iterations)
 
-with ``M`` the operator restricted to the active floor rows ``rows`` and
-``atol`` the residual (2-norm, density units) it must reach.
+with ``M`` the operator restricted to the active floor rows ``rows``,
+``atol`` the residual (max norm, density units) it must reach and
+``context`` a dict shared by the inner solves of one LCP.
 
 Examples
 --------
@@ -50,12 +51,14 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
+from scipy import ndimage
 from scipy.sparse.csgraph import connected_components
 
 from .grid import Grid, face_neighbours
 
 __all__ = [
     "CongestionOperator",
+    "WorkingSet",
     "LCPProblem",
     "LCPResult",
     "active_set",
@@ -213,6 +216,48 @@ class CongestionOperator:
         adj.data = np.ones_like(adj.data)
         return adj
 
+    @cached_property
+    def degree(self):
+        """Number of neighbour rows of each row (off-diagonal entries of ``L``)."""
+        return np.diff(self.L.indptr) - 1
+
+    def working_set(self, seed, *, width=3) -> "WorkingSet":
+        """The rows within ``width`` cells of the grid mask ``seed``, with ``L`` restricted to them.
+
+        The projection of a step only involves the packed zone and its neighbours:
+        a working set around the over-full cells and the last packed zone is
+        enough, and every sparse product, the predictor and the inner solves then
+        cost what the packed zone costs, not what the floor costs. The dilation
+        runs on the seed's bounding box.
+        """
+        ny, nx = self.shape
+        on_rows = np.any(seed, axis=1)
+        on_cols = np.any(seed, axis=0)
+        if not on_rows.any():
+            return self.restrict(np.zeros(0, dtype=np.int64))
+        j0, j1 = np.flatnonzero(on_rows)[[0, -1]]
+        i0, i1 = np.flatnonzero(on_cols)[[0, -1]]
+        j0, i0 = max(j0 - width, 0), max(i0 - width, 0)
+        j1, i1 = min(j1 + width + 1, ny), min(i1 + width + 1, nx)
+        box = seed[j0:j1, i0:i1]
+        if width > 0:
+            box = ndimage.binary_dilation(box, _CROSS, iterations=width)
+        rows = self.rows[j0:j1, i0:i1][box]
+        return self.restrict(np.sort(rows[rows >= 0]))
+
+    def restrict(self, rows) -> "WorkingSet":
+        """``L`` on the rows ``rows`` (sorted): Dirichlet (z = 0) on every row outside."""
+        rows = np.asarray(rows, dtype=np.int64)
+        M = self.L[rows][:, rows] if rows.size < self.n else self.L
+        inside = np.zeros(self.n, dtype=bool)
+        inside[rows] = True
+        local = np.full(self.n, -1, dtype=np.int64)
+        local[rows] = np.arange(rows.size)
+        closed = tuple(local[comp] for comp in self.closed if inside[comp].all())
+        boundary = (np.diff(M.indptr) - 1) < self.degree[rows]
+        return WorkingSet(rows=rows, M=M.tocsr(), boundary=boundary, closed=closed, red=self.red[rows],
+                          exit_faces=self.exit_faces[rows])
+
     def upper(self, *, rho_max, dt, h):
         """The bound of each row in density units: rho_max on the floor, the door's budget on capped exits."""
         if not self.has_capacity:
@@ -226,11 +271,55 @@ class CongestionOperator:
                           red=self.red, adjacency=self.adjacency)
 
 
+_CROSS = ndimage.generate_binary_structure(2, 1)
+
+
+@dataclass(frozen=True, eq=False)
+class WorkingSet:
+    """The congestion operator on a subset of its rows (see :meth:`CongestionOperator.working_set`).
+
+    ``z`` is 0 outside the set. The LCP on the set is the LCP of the floor as
+    long as no row of ``boundary`` (rows with a neighbour outside) ends packed
+    and no row outside is over-full; the caller checks the first and grows the
+    set if needed.
+    """
+
+    rows: np.ndarray
+    M: sp.csr_matrix
+    boundary: np.ndarray
+    closed: tuple
+    red: np.ndarray
+    exit_faces: np.ndarray
+
+    @property
+    def n(self):
+        return self.rows.size
+
+    @cached_property
+    def adjacency(self):
+        adj = self.M.copy()
+        adj.data = np.ones_like(adj.data)
+        return adj
+
+    def apply(self, z):
+        """Density change of the rows, ``-M z``."""
+        return -(self.M @ z)
+
+    def problem(self, rho_star_rows, *, rho_max, tol=1e-11, upper=None) -> LCPProblem:
+        """The LCP of a step on these rows (``upper``: a bound per row of the set, or a number)."""
+        bound = rho_max if upper is None else upper
+        return LCPProblem(M=self.M, c=bound - rho_star_rows, closed=self.closed, tol=tol * rho_max,
+                          red=self.red, adjacency=self.adjacency)
+
+
 # ---------------------------------------------------------------------------
-# inner linear solvers: inner(M, b, x0, *, rows, atol) -> (x, iterations)
-# M is the operator restricted to the active rows ``rows`` (sorted floor rows).
+# inner linear solvers: inner(M, b, x0, *, rows, atol, context) -> (x, iterations)
+# M is the operator restricted to the active rows ``rows`` (sorted rows of the problem),
+# atol the largest residual |b - M x| allowed (max norm, density units), and
+# ``context`` a dict the LCP solver creates for one problem and passes to every
+# inner solve of it (an inner solver may keep a factorisation or a hierarchy there).
 # ---------------------------------------------------------------------------
-def direct_inner(M, b, x0=None, *, rows=None, atol=None):
+def direct_inner(M, b, x0=None, *, rows=None, atol=None, context=None):
     """Sparse LU (SuperLU): exact to round-off, cost grows fast with the size."""
     from scipy.sparse.linalg import splu
 
@@ -239,17 +328,65 @@ def direct_inner(M, b, x0=None, *, rows=None, atol=None):
     return splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(b), 1
 
 
-def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13):
-    """A fresh Ruge-Stuben AMG hierarchy (pyamg) and CG, warm-started from ``x0``, to ``|r|_2 <= atol``."""
+def pcg(M, b, x0, precondition, *, atol, maxiter=200):
+    """Preconditioned conjugate gradients to ``max|b - M x| <= atol``; returns ``(x, iterations)``.
+
+    >>> M = sp.csr_matrix(np.array([[2.0, -1.0], [-1.0, 2.0]]))
+    >>> x, its = pcg(M, np.array([1.0, 1.0]), None, lambda r: r / 2, atol=1e-12)
+    >>> np.round(x, 12).tolist(), its
+    ([1.0, 1.0], 1)
+    """
+    x = np.zeros(b.size) if x0 is None else np.array(x0, dtype=float)
+    r = b - M @ x
+    if not np.abs(r).max(initial=0.0) > atol:
+        return x, 0
+    s = precondition(r)
+    p = s.copy()
+    rs = float(r @ s)
+    for it in range(1, maxiter + 1):
+        q = M @ p
+        alpha = rs / float(p @ q)
+        x += alpha * p
+        r -= alpha * q
+        if not np.abs(r).max() > atol:
+            return x, it
+        s = precondition(r)
+        rs, rs_old = float(r @ s), rs
+        p *= rs / rs_old
+        p += s
+    return x, maxiter
+
+
+def _amg_hierarchy(M):
     import pyamg
 
+    forward, backward = ("gauss_seidel", {"sweep": "forward"}), ("gauss_seidel", {"sweep": "backward"})
+    return pyamg.ruge_stuben_solver(M.tocsr(), max_coarse=50, interpolation="direct", strength=None,
+                                    presmoother=forward, postsmoother=backward)
+
+
+def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
+    """CG preconditioned by a Ruge-Stuben AMG V-cycle (pyamg), warm-started from ``x0``.
+
+    Every connection strong (the operator is a graph Laplacian: all its
+    off-diagonal entries are -1), direct interpolation, one forward Gauss-Seidel sweep before the coarse
+    correction and one backward after (a symmetric V-cycle, so CG applies).
+    The hierarchy is kept in ``context`` and reused by the next solve of the
+    same LCP on the same rows (the tight solve after a loose one). A set that
+    changed by even a few rows gets a new hierarchy: with the old one (a Jacobi
+    step on the new rows) CG needs two to three times the iterations, which
+    costs more than the setup (``crowdfv bench perf``, 10^6 cells).
+    """
     if M.shape[0] == 0:
         return np.zeros(0), 0
-    ml = pyamg.ruge_stuben_solver(M.tocsr(), max_coarse=20)
-    res = []
-    rtol = max(atol / max(float(np.linalg.norm(b)), 1e-300), 1e-15)
-    x = ml.solve(b, x0=x0, tol=rtol, accel="cg", maxiter=200, residuals=res)
-    return x, len(res)
+    cached = None if context is None or rows is None else context.get("amg")
+    if cached is not None and np.array_equal(cached[0], rows):
+        precondition = cached[1]
+    else:
+        precondition = _amg_hierarchy(M).aspreconditioner(cycle="V")
+        if context is not None and rows is not None:
+            context["amg"] = (np.array(rows), precondition)
+    return pcg(M, b, x0, precondition, atol=atol)
 
 
 #: rows at or below which the inner solves are direct (``crowdfv bench step``: at 9,000 rows
@@ -257,11 +394,11 @@ def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13):
 AMG_ROWS = 3000
 
 
-def auto_inner(M, b, x0=None, *, rows=None, atol=1e-13):
-    """Direct solves for small systems, a fresh AMG hierarchy and CG above :data:`AMG_ROWS` rows."""
+def auto_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
+    """Direct solves for small systems, AMG-preconditioned CG above :data:`AMG_ROWS` rows."""
     if M.shape[0] <= AMG_ROWS:
         return direct_inner(M, b, x0)
-    return amg_inner(M, b, x0, atol=atol)
+    return amg_inner(M, b, x0, rows=rows, atol=atol, context=context)
 
 
 # ---------------------------------------------------------------------------
@@ -275,14 +412,14 @@ def _pin_closed(active, c, closed):
     return active
 
 
-def _solve_on(M, c, active, inner, z_guess, atol):
+def _solve_on(M, c, active, inner, z_guess, atol, context):
     z = np.zeros(c.size)
     idx = np.flatnonzero(active)
     its = 0
     if idx.size:
         sub = M[idx][:, idx]
         x0 = None if z_guess is None else z_guess[idx]
-        z[idx], its = inner(sub, -c[idx], x0, rows=idx, atol=atol)
+        z[idx], its = inner(sub, -c[idx], x0, rows=idx, atol=atol, context=context)
     return z, its
 
 
@@ -323,7 +460,8 @@ def predict(problem: LCPProblem, z0, *, sweeps=2, width=2):
     return z
 
 
-def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, sweeps=2) -> LCPResult:
+def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, sweeps=2,
+               inner_rtol=1e-3) -> LCPResult:
     """Primal-dual active set (semismooth Newton on ``min(z, w) = 0``), warm-started.
 
     The active set of the next iteration is ``{diag(M) z - w > tol}``; on an M-matrix
@@ -332,46 +470,62 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
     the grid. ``z0`` (the previous step's solution) gives the initial set,
     after ``sweeps`` projected Gauss-Seidel sweeps near its free boundary
     (:func:`predict`).
+
+    Inexact inner solves: while the set still moves, an inner solve only has to
+    reduce its residual by ``inner_rtol`` (the set does not need more); once a
+    set reproduces itself it is solved to ``tol / 2`` and checked again, so the
+    result satisfies the complementarity conditions to ``tol`` exactly as with
+    exact solves. ``inner_rtol = 0`` makes every solve tight.
     """
     t0 = time.perf_counter()
     M, c, tol = problem.M, problem.c, problem.tol
     d = M.diagonal()  # z scaled by the diagonal is a density, like w: one tolerance for both
+    tight = 0.5 * tol
     if z0 is None or z0.shape != c.shape:
         active = c < -tol
         z_guess = None
+        w = c
     else:
         z0 = predict(problem, z0, sweeps=sweeps)
-        active = (d * z0 - (c + M @ z0)) > tol
+        w = c + M @ z0
+        active = (d * z0 - w) > tol
         z_guess = z0
     z = np.zeros(c.size)
-    w = c.copy()
     inner_its = 0
     history = []
     seen = set()
+    context = {}
+    loose = inner_rtol > 0
     converged = False
     it = 0
     if not active.any() and np.all(c >= -tol):
         converged = True
+        w = c.copy()
     else:
         for it in range(1, max_iter + 1):
             active = _pin_closed(active, c, problem.closed)
-            z, its = _solve_on(M, c, active, inner, z_guess, 0.5 * tol)
+            atol = tight
+            if loose:
+                atol = max(tight, inner_rtol * float(np.abs(w[active]).max(initial=0.0)))
+            z, its = _solve_on(M, c, active, inner, z_guess, atol, context)
             inner_its += its
             w = c + M @ z  # ~0 on the active rows, to the inner solver's accuracy
             new = (d * z - w) > tol
             history.append(int(active.sum()))
             # a closed component whose pinned cell wants back in: keep the pin
             new = _pin_closed(new, c, problem.closed)
-            if np.array_equal(new, active):
-                converged = True
-                break
+            z_guess = z
             key = hash(new.tobytes())
-            if key in seen:  # a cycle of sets (ties at the tolerance): stop, the residual decides
+            if np.array_equal(new, active) or key in seen:
+                if loose and float(np.abs(w[active]).max(initial=0.0)) > tight:
+                    loose = False  # the set has settled (or cycles): solve it tightly, then check again
+                    seen.clear()
+                    continue
+                # a cycle of sets at the tight tolerance: ties at the threshold; the residual decides
                 converged = True
                 break
             seen.add(key)
             active = new
-            z_guess = z
     res = kkt_residual(z, w)
     converged = converged and res <= 10 * tol
     return LCPResult(z=z, w=w, converged=converged, iterations=it, inner_iterations=inner_its,
@@ -386,5 +540,5 @@ def policy_iteration(problem: LCPProblem, *, z0=None, inner=direct_inner, max_it
     iterations, each decreasing the iterate monotonically.
     """
     n = problem.c.size
-    res = active_set(problem, z0=None, inner=inner, max_iter=max_iter or max(n, 1) + 1, sweeps=0)
+    res = active_set(problem, z0=None, inner=inner, max_iter=max_iter or max(n, 1) + 1, sweeps=0, inner_rtol=0.0)
     return dataclasses.replace(res, method="policy_iteration")

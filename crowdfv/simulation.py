@@ -57,6 +57,23 @@ EVACUATION_LEVELS = (0.5, 0.9, 0.99, 1.0)
 
 #: density bounds are checked to this relative round-off
 BOUND_TOL = 1e-9
+#: cells around the over-full cells and the last packed zone in the projection's working set
+WORKING_WIDTH = 3
+
+
+@dataclass(frozen=True, eq=False)
+class RowValues:
+    """Values on some rows of the congestion operator (0 on the others): an LCP solution."""
+
+    rows: np.ndarray
+    values: np.ndarray
+
+    def at(self, rows):
+        """The values on ``rows`` (sorted), 0 where unknown."""
+        if self.rows.size == 0:
+            return np.zeros(len(rows))
+        pos = np.minimum(np.searchsorted(self.rows, rows), self.rows.size - 1)
+        return np.where(self.rows[pos] == rows, self.values[pos], 0.0)
 
 
 class SolverError(RuntimeError):
@@ -157,7 +174,8 @@ class Simulation:
         self.evacuated = 0.0
         self.initial_mass = self.inside
         self.counters = dict(pressure_steps=0, lcp_iterations=0, inner_iterations=0, fallbacks=0,
-                             dt_halvings=0, lcp_seconds=0.0, transport_seconds=0.0)
+                             dt_halvings=0, lcp_seconds=0.0, transport_seconds=0.0,
+                             projection_seconds=0.0, working_set_growths=0)
         self.max_kkt_residual = 0.0
         self.max_density_seen = float(self.rho.max(initial=0.0))
         self.min_density_seen = float(self.rho.min(initial=0.0))
@@ -178,7 +196,9 @@ class Simulation:
         """Pressure of the last step (m^2/s) on the grid, from its LCP solution (0 when nothing is packed)."""
         if self.z is None:
             return np.zeros(self.grid.shape)
-        return self.operator.scatter(self.z * self.grid.cell_area / (self._z_dt * self.rho_max))
+        p = np.zeros(self.grid.shape)
+        p.ravel()[self.operator.cells[self.z.rows]] = self.z.values * (self.grid.cell_area / (self._z_dt * self.rho_max))
+        return p
 
     @property
     def congested_area(self):
@@ -255,27 +275,21 @@ class Simulation:
         z = None
         hi = float(rho.max(initial=0.0))
         over = hi > self.rho_max * (1 + 1e-12)
-        budget = None
-        if self._capped.size:  # a door fed beyond its capacity needs the projection too
+        capped_over = None
+        if self._capped.size and self.operator.has_capacity:  # a door fed beyond its capacity: projection too
             op = self.operator
-            budget = op.upper(rho_max=self.rho_max, dt=dt, h=g.h)
-            rs = op.gather(rho)
-            over = over or bool(np.any(rs > budget * (1 + 1e-12)))
+            budget = op.upper(rho_max=self.rho_max, dt=dt, h=g.h)[op.capped]
+            capped_over = rho.ravel()[op.cells[op.capped]] > budget * (1 + 1e-12)
+            over = over or bool(capped_over.any())
         if over:
-            op = self.operator
-            if budget is None:
-                rs = op.gather(rho)
-            problem = op.problem(rs, rho_max=self.rho_max, upper=budget)
-            lcp = self.lcp_solver(problem, z0=self._warm_start(), inner=self.inner)
-            if not lcp.converged:
-                fallback = True
-                lcp = self.fallback_solver(problem, z0=None)
-                if not lcp.converged:
-                    return None, f"the fallback LCP solver did not converge (residual {lcp.residual:.3g})"
-            z = lcp.z
-            rho.ravel()[op.cells] = rs + op.apply(z)
+            t0 = time.perf_counter()
+            z, lcp, fallback, delta, why = self._project(rho, dt, capped_over)
+            if why is not None:
+                return None, why
+            rho.ravel()[self.operator.cells[z.rows]] += delta
             if self.has_exits:
-                out += float(np.dot(op.exit_faces, z) * g.cell_area)
+                out += float(np.dot(self.operator.exit_faces[z.rows], z.values) * g.cell_area)
+            self.counters["projection_seconds"] += time.perf_counter() - t0
         if self._capped.size:  # what the doors let through this step
             flat = rho.ravel()
             out += float(flat[self._capped].sum() * g.cell_area)
@@ -290,11 +304,52 @@ class Simulation:
             return None, f"rho = {rho.flat[worst]:.6g} at {self.grid.cell_at(j, i)}"
         return (rho, out, z, lcp, fallback, lo, hi), None
 
-    def _warm_start(self):
-        """Initial guess of the LCP: the last pressure, linearly extrapolated when two are known."""
-        if self.z is None or self._z_older is None:
-            return self.z
-        return 2.0 * self.z - self._z_older
+    def _project(self, rho, dt, capped_over):
+        """The LCP of the step on a working set around the over-full cells and the last packed zone.
+
+        Returns ``(z, lcp, fallback, delta, why)``: the solution on the set's rows,
+        the density change of those rows, or ``why`` it failed. The set grows
+        (and the LCP is solved again from its solution) when a packed row ends
+        on its boundary; at the whole floor it is the floor's LCP.
+        """
+        op = self.operator
+        seed = rho > self.rho_max * (1 + 1e-12)
+        if capped_over is not None and capped_over.any():
+            seed.ravel()[op.cells[op.capped][capped_over]] = True
+        if self.z is not None:
+            seed.ravel()[op.cells[self.z.rows[self.z.values > 0]]] = True
+        width = max(WORKING_WIDTH, 1)
+        guess = None
+        fallback = False
+        while True:
+            ws = op.working_set(seed, width=width)
+            rs = rho.ravel()[op.cells[ws.rows]]
+            upper = None
+            if op.has_capacity:
+                upper = op.upper(rho_max=self.rho_max, dt=dt, h=self.grid.h)[ws.rows]
+            problem = ws.problem(rs, rho_max=self.rho_max, upper=upper)
+            z0 = self._warm_start(ws.rows) if guess is None else guess(ws.rows)
+            lcp = self.lcp_solver(problem, z0=z0, inner=self.inner)
+            if not lcp.converged:
+                fallback = True
+                lcp = self.fallback_solver(problem, z0=None)
+                if not lcp.converged:
+                    return None, lcp, fallback, None, (f"the fallback LCP solver did not converge "
+                                                       f"(residual {lcp.residual:.3g})")
+            z = RowValues(ws.rows, lcp.z)
+            if ws.n == op.n or not np.any(lcp.z[ws.boundary] > 0):
+                return z, lcp, fallback, ws.apply(lcp.z), None
+            width *= 4  # the packed zone reaches the set's edge: grow the set, start from this solution
+            self.counters["working_set_growths"] += 1
+            guess = z.at
+
+    def _warm_start(self, rows):
+        """Initial guess of the LCP on ``rows``: the last pressure, linearly extrapolated when two are known."""
+        if self.z is None:
+            return None
+        if self._z_older is None:
+            return self.z.at(rows)
+        return 2.0 * self.z.at(rows) - self._z_older.at(rows)
 
     def step(self, dt=None) -> StepInfo:
         """Advance by ``min(dt, stable dt)``; halve dt (up to ``run.max_dt_halvings``) if bounds fail."""

@@ -63,7 +63,12 @@ def test_a_jam_forms_upstream_of_a_capped_door_and_not_without_the_cap():
 
 
 def test_an_uncapped_run_is_the_seed_model_to_the_last_digit(tmp_path):
-    """The time series of the room equals the one the package wrote before door capacities existed."""
+    """The time series of the room equals, to the last digit, the one recorded for the uncapped model.
+
+    The golden file was written before door capacities existed and rewritten once, when the
+    projection moved onto a working set around the packed zone (the sums changed order: at most
+    1.4e-14 persons apart in ``evacuated``, 1.3e-16 in ``mass_error``).
+    """
     sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.2", "run.t_end=15"])
     res = simulate(sc, out_dir=tmp_path)
     assert res.summary["components"]["door_capacity"] is False

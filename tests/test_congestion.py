@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+import scipy.sparse as sp
+
 from crowdfv import congestion as cg
 from crowdfv.grid import Grid
 
@@ -112,3 +114,85 @@ def test_iteration_cap_reports_non_convergence():
     rs = np.clip(rng.normal(1.0, 0.5, op.n), 0, None)
     res = cg.active_set(op.problem(rs, rho_max=1.0), max_iter=1)
     assert not res.converged
+
+
+# ---------------------------------------------------------------------------
+# the working set, inexact inner solves, the hierarchy reuse
+# ---------------------------------------------------------------------------
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), width=st.integers(0, 4))
+def test_the_lcp_on_a_working_set_is_the_floors_lcp_or_says_it_is_too_small(seed, width):
+    rng = np.random.default_rng(seed)
+    g = _random_grid(rng, 24, 30, holes=0.05)
+    op = cg.CongestionOperator.from_grid(g)
+    rho_max = 5.0
+    rs = rng.uniform(0.0, 1.3, op.n) * rho_max
+    for comp in op.closed:
+        rs[comp] = np.minimum(rs[comp], rho_max)
+    full = cg.active_set(op.problem(rs, rho_max=rho_max))
+    ws = op.working_set(op.scatter(rs > rho_max) > 0, width=width)
+    res = cg.active_set(ws.problem(rs[ws.rows], rho_max=rho_max))
+    assert res.converged
+    if np.any(res.z[ws.boundary] > 0):
+        return  # too small: the caller grows it (tested through Simulation below)
+    z = np.zeros(op.n)
+    z[ws.rows] = res.z
+    np.testing.assert_allclose(rs + op.apply(z), rs + op.apply(full.z), atol=1e-9 * rho_max)
+    outside = np.setdiff1d(np.arange(op.n), ws.rows)
+    assert np.all(full.z[outside] <= 1e-9)
+
+
+def test_working_set_boundary_marks_rows_with_a_neighbour_outside():
+    floor = np.ones((1, 6), bool)
+    op = cg.CongestionOperator.from_grid(Grid.from_masks(floor, np.zeros_like(floor)))
+    seed = np.zeros((1, 6), bool)
+    seed[0, 2] = True
+    ws = op.working_set(seed, width=1)
+    assert ws.rows.tolist() == [1, 2, 3]
+    assert ws.boundary.tolist() == [True, False, True]
+    assert ws.closed == ()  # the room's component is not all inside: not singular here
+    assert op.working_set(np.zeros((1, 6), bool)).n == 0
+    whole = op.working_set(np.ones((1, 6), bool), width=0)
+    assert whole.n == 6 and len(whole.closed) == 1 and not whole.boundary.any()
+
+
+def test_loose_inner_solves_give_the_tight_answer():
+    rng = np.random.default_rng(3)
+    g = _random_grid(rng, 90, 90, holes=0.02)
+    op = cg.CongestionOperator.from_grid(g)
+    rs = np.clip(rng.normal(1.0, 0.3, op.n), 0, None)
+    prob = op.problem(rs, rho_max=1.0)
+    tight = cg.active_set(prob, inner=cg.amg_inner, inner_rtol=0.0)
+    loose = cg.active_set(prob, inner=cg.amg_inner, inner_rtol=1e-2)
+    for res in (tight, loose):
+        _check_projection(op, rs, res, 1.0)
+    np.testing.assert_allclose(loose.z, tight.z, atol=1e-9)
+
+
+def test_the_hierarchy_is_reused_only_on_the_same_rows(monkeypatch):
+    built = []
+    real = cg._amg_hierarchy
+    monkeypatch.setattr(cg, "_amg_hierarchy", lambda M: built.append(M.shape[0]) or real(M))
+    M = cg.CongestionOperator.from_grid(Grid.from_masks(np.ones((40, 40), bool), np.zeros((40, 40), bool))).L
+    M = (M + sp.identity(M.shape[0])).tocsr()
+    b = np.ones(M.shape[0])
+    ctx = {}
+    rows = np.arange(M.shape[0])
+    x, _ = cg.amg_inner(M, b, rows=rows, atol=1e-3, context=ctx)
+    x, _ = cg.amg_inner(M, b, x, rows=rows, atol=1e-12, context=ctx)
+    assert built == [1600]
+    assert np.abs(M @ x - b).max() <= 1e-12
+    sub = M[1:][:, 1:]
+    cg.amg_inner(sub, b[1:], rows=rows[1:], atol=1e-12, context=ctx)
+    assert built == [1600, 1599]
+
+
+def test_pcg_stops_on_the_max_norm_and_reports_iterations():
+    M = cg.CongestionOperator.from_grid(Grid.from_masks(np.ones((1, 50), bool), np.zeros((1, 50), bool))).L
+    M = (M + 0.01 * sp.identity(50)).tocsr()
+    b = np.linspace(0, 1, 50)
+    x, its = cg.pcg(M, b, None, lambda r: r, atol=1e-10)
+    assert np.abs(M @ x - b).max() <= 1e-10
+    assert 1 < its <= 50
+    x2, its2 = cg.pcg(M, b, x, lambda r: r, atol=1e-10)
+    assert its2 == 0 and np.array_equal(x2, x)

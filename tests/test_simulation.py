@@ -1,6 +1,7 @@
 """Invariants of whole runs: mass, bounds, pressure sign and support, components, failures."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,9 +9,11 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from crowdfv import congestion as cg
 from crowdfv.fronts import PACKED_FRACTION
-from crowdfv.scene import SceneError, parse_scene
+from crowdfv.scene import SceneError, load_scene, parse_scene
 from crowdfv.simulation import Simulation, SolverError, simulate
 from tests.conftest import make_scene
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def check_state(sim, tol=1e-12):
@@ -180,3 +183,23 @@ def test_a_solver_that_fails_at_large_dt_is_rescued_by_halving():
     res = simulate(scene, lcp_solver=fragile)
     assert res.summary["components"]["dt_halvings"] > 0
     check_state(res.simulation)
+
+
+@pytest.mark.parametrize("width", [1, 3])
+def test_the_projection_on_a_working_set_is_the_projection_on_the_floor(monkeypatch, width):
+    import crowdfv.simulation as simulation
+
+    sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.2", "run.t_end=6"])
+    monkeypatch.setattr(simulation, "WORKING_WIDTH", 10**6)  # the whole floor every step
+    ref = Simulation(sc)
+    ref.advance_to(6.0)
+    monkeypatch.setattr(simulation, "WORKING_WIDTH", width)
+    sim = Simulation(sc)
+    sim.advance_to(6.0)
+    assert sim.counters["pressure_steps"] > 50
+    assert ref.counters["working_set_growths"] == 0
+    if width == 1:  # the packed zone spreads past one cell around the last one: the set must grow
+        assert sim.counters["working_set_growths"] > 0
+    np.testing.assert_allclose(sim.rho, ref.rho, rtol=0, atol=1e-9 * sim.rho_max)
+    np.testing.assert_allclose(sim.evacuated, ref.evacuated, rtol=1e-12)
+    np.testing.assert_allclose(sim.p, ref.p, rtol=0, atol=1e-8 * max(1.0, ref.p.max()))
