@@ -67,6 +67,8 @@ __all__ = [
     "direct_inner",
     "amg_inner",
     "auto_inner",
+    "pcg",
+    "GeometricSA",
     "kkt_residual",
 ]
 
@@ -86,6 +88,8 @@ class LCPProblem:
     red: np.ndarray | None = None
     #: the pattern of M with unit entries (neighbours), for the predictor's band
     adjacency: sp.csr_matrix | None = None
+    #: grid position ``(j, i)`` of each row, for inner solvers that coarsen geometrically
+    coords: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -217,6 +221,11 @@ class CongestionOperator:
         return adj
 
     @cached_property
+    def coords(self):
+        """Grid position ``(j, i)`` of each row."""
+        return np.divmod(self.cells, self.shape[1])
+
+    @cached_property
     def degree(self):
         """Number of neighbour rows of each row (off-diagonal entries of ``L``)."""
         return np.diff(self.L.indptr) - 1
@@ -255,8 +264,9 @@ class CongestionOperator:
         local[rows] = np.arange(rows.size)
         closed = tuple(local[comp] for comp in self.closed if inside[comp].all())
         boundary = (np.diff(M.indptr) - 1) < self.degree[rows]
+        jj, ii = self.coords
         return WorkingSet(rows=rows, M=M.tocsr(), boundary=boundary, closed=closed, red=self.red[rows],
-                          exit_faces=self.exit_faces[rows])
+                          exit_faces=self.exit_faces[rows], coords=(jj[rows], ii[rows]))
 
     def upper(self, *, rho_max, dt, h):
         """The bound of each row in density units: rho_max on the floor, the door's budget on capped exits."""
@@ -268,7 +278,7 @@ class CongestionOperator:
         """The LCP of a step: ``c = upper - rho*`` (``upper`` defaults to ``rho_max``)."""
         bound = rho_max if upper is None else upper
         return LCPProblem(M=self.L, c=bound - rho_star_rows, closed=self.closed, tol=tol * rho_max,
-                          red=self.red, adjacency=self.adjacency)
+                          red=self.red, adjacency=self.adjacency, coords=self.coords)
 
 
 _CROSS = ndimage.generate_binary_structure(2, 1)
@@ -290,6 +300,7 @@ class WorkingSet:
     closed: tuple
     red: np.ndarray
     exit_faces: np.ndarray
+    coords: tuple
 
     @property
     def n(self):
@@ -309,7 +320,7 @@ class WorkingSet:
         """The LCP of a step on these rows (``upper``: a bound per row of the set, or a number)."""
         bound = rho_max if upper is None else upper
         return LCPProblem(M=self.M, c=bound - rho_star_rows, closed=self.closed, tol=tol * rho_max,
-                          red=self.red, adjacency=self.adjacency)
+                          red=self.red, adjacency=self.adjacency, coords=self.coords)
 
 
 # ---------------------------------------------------------------------------
@@ -357,6 +368,10 @@ def pcg(M, b, x0, precondition, *, atol, maxiter=200):
     return x, maxiter
 
 
+def _geometric_hierarchy(M, jj, ii):
+    return GeometricSA(M, jj, ii)
+
+
 def _amg_hierarchy(M):
     import pyamg
 
@@ -380,13 +395,98 @@ def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
     if M.shape[0] == 0:
         return np.zeros(0), 0
     cached = None if context is None or rows is None else context.get("amg")
+    coords = None if context is None or rows is None else context.get("coords")
     if cached is not None and np.array_equal(cached[0], rows):
         precondition = cached[1]
     else:
-        precondition = _amg_hierarchy(M).aspreconditioner(cycle="V")
+        if coords is not None:
+            precondition = _geometric_hierarchy(M, coords[0][rows], coords[1][rows])
+        else:
+            precondition = _amg_hierarchy(M).aspreconditioner(cycle="V")
         if context is not None and rows is not None:
             context["amg"] = (np.array(rows), precondition)
     return pcg(M, b, x0, precondition, atol=atol)
+
+
+#: aggregates of the geometric smoothed aggregation: blocks of AGGREGATE x AGGREGATE cells
+AGGREGATE = 3
+#: damping of the Jacobi smoothing of the tentative prolongation (``crowdfv bench perf``'s
+#: packed zone at 10^6 cells: 12 CG iterations at 1.0, 14 at 0.8, 16 at the textbook 2/3)
+SA_OMEGA = 1.0
+
+
+class GeometricSA:
+    """Smoothed-aggregation V-cycle whose aggregates are fixed by the grid: blocks of 3 x 3 cells.
+
+    Level ``k + 1`` aggregates the cells of level ``k`` by blocks of
+    :data:`AGGREGATE` x :data:`AGGREGATE` grid positions; the tentative
+    prolongation (piecewise constant on the blocks) is smoothed by one damped
+    Jacobi step, the coarse operators are Galerkin products, the coarsest
+    level is factorised (SuperLU). The setup is a few sparse products (no
+    strength graph, no aggregation search): about a third of a Ruge-Stuben
+    setup on the packed zone of 10^6 cells, with operator complexity 1.2
+    instead of 2.2. Smoothing: one forward Gauss-Seidel sweep before the
+    coarse correction, one backward after, so the V-cycle is symmetric
+    positive definite and a CG preconditioner.
+
+    >>> n = 60; jj, ii = np.divmod(np.arange(n * n), n)
+    >>> t = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
+    >>> lap = (sp.kron(sp.eye(n), t) + sp.kron(t, sp.eye(n))).tocsr()   # Dirichlet square
+    >>> vc = GeometricSA(lap, jj, ii)
+    >>> len(vc.levels), pcg(lap, np.ones(n * n), None, vc, atol=1e-10)[1] < 15
+    (2, True)
+    """
+
+    def __init__(self, M, jj, ii, *, max_coarse=300):
+        from scipy.sparse.linalg import splu
+
+        A = M.tocsr()
+        self.levels = []  # (A, P, R) of each level above the coarsest
+        while A.shape[0] > max_coarse:
+            n = A.shape[0]
+            width = int(ii.max()) // AGGREGATE + 2
+            key = (jj // AGGREGATE) * width + ii // AGGREGATE
+            used = np.zeros(int(key.max()) + 1, dtype=bool)
+            used[key] = True
+            blocks = np.flatnonzero(used)
+            if blocks.size >= n:
+                break
+            agg = (np.cumsum(used) - 1)[key]
+            P0 = sp.csr_matrix((np.ones(n), agg, np.arange(n + 1)), shape=(n, blocks.size))
+            AP0 = (A @ P0).tocsr()
+            AP0.data *= np.repeat(SA_OMEGA / A.diagonal(), np.diff(AP0.indptr))
+            P = (P0 - AP0).tocsr()
+            P.eliminate_zeros()
+            alive = np.bincount(P.indices, minlength=blocks.size) > 0
+            if not alive.all():  # an aggregate of one cell without neighbours vanishes at omega = 1
+                P, blocks = P[:, alive].tocsr(), blocks[alive]
+            R = P.T.tocsr()
+            self.levels.append((A, P, R))
+            A = (R @ (A @ P)).tocsr()
+            jj, ii = np.divmod(blocks, width)
+        self.coarse = A
+        self._lu = splu(A.tocsc()) if A.shape[0] else None
+
+    def __call__(self, b):
+        return self._cycle(0, b)
+
+    def _cycle(self, k, b):
+        from pyamg.amg_core import gauss_seidel
+
+        if k == len(self.levels):
+            return self._lu.solve(b) if self._lu is not None else b.copy()
+        A, P, R = self.levels[k]
+        n = A.shape[0]
+        x = np.zeros(n)
+        gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, n, 1)
+        x += P @ self._cycle(k + 1, R @ (b - A @ x))
+        gauss_seidel(A.indptr, A.indices, A.data, x, b, n - 1, -1, -1)
+        return x
+
+    @property
+    def operator_complexity(self):
+        return (sum(A.nnz for A, _, _ in self.levels) + self.coarse.nnz) / max(
+            (self.levels[0][0] if self.levels else self.coarse).nnz, 1)
 
 
 #: rows at or below which the inner solves are direct (``crowdfv bench step``: at 9,000 rows
@@ -417,7 +517,12 @@ def _solve_on(M, c, active, inner, z_guess, atol, context):
     idx = np.flatnonzero(active)
     its = 0
     if idx.size:
-        sub = M[idx][:, idx]
+        cached = context.get("sub")
+        if cached is not None and np.array_equal(cached[0], idx):
+            sub = cached[1]  # the tight solve after a loose one on the same set
+        else:
+            sub = M[idx][:, idx]
+            context["sub"] = (idx, sub)
         x0 = None if z_guess is None else z_guess[idx]
         z[idx], its = inner(sub, -c[idx], x0, rows=idx, atol=atol, context=context)
     return z, its
@@ -460,8 +565,8 @@ def predict(problem: LCPProblem, z0, *, sweeps=2, width=2):
     return z
 
 
-def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, sweeps=2,
-               inner_rtol=1e-3) -> LCPResult:
+def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, sweeps=4,
+               inner_rtol=1e-2) -> LCPResult:
     """Primal-dual active set (semismooth Newton on ``min(z, w) = 0``), warm-started.
 
     The active set of the next iteration is ``{diag(M) z - w > tol}``; on an M-matrix
@@ -472,7 +577,9 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
     (:func:`predict`).
 
     Inexact inner solves: while the set still moves, an inner solve only has to
-    reduce its residual by ``inner_rtol`` (the set does not need more); once a
+    reduce its residual by ``inner_rtol`` (the set does not need more; at 10^6
+    cells ``inner_rtol`` between 1e-3 and 3e-2 and ``sweeps`` 2 or 4 are within
+    10 % of each other, 4 and 1e-2 the fastest); once a
     set reproduces itself it is solved to ``tol / 2`` and checked again, so the
     result satisfies the complementarity conditions to ``tol`` exactly as with
     exact solves. ``inner_rtol = 0`` makes every solve tight.
@@ -494,7 +601,7 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
     inner_its = 0
     history = []
     seen = set()
-    context = {}
+    context = {} if problem.coords is None else {"coords": problem.coords}
     loose = inner_rtol > 0
     converged = False
     it = 0

@@ -67,7 +67,8 @@ def test_an_uncapped_run_is_the_seed_model_to_the_last_digit(tmp_path):
 
     The golden file was written before door capacities existed and rewritten once, when the
     projection moved onto a working set around the packed zone (the sums changed order: at most
-    1.4e-14 persons apart in ``evacuated``, 1.3e-16 in ``mass_error``).
+    1.4e-14 persons apart in ``evacuated``, 1.3e-16 in ``mass_error``), and its ``lcp_iterations``
+    column when the predictor went from 2 to 4 sweeps (the physics columns did not change).
     """
     sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.2", "run.t_end=15"])
     res = simulate(sc, out_dir=tmp_path)

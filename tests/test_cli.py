@@ -122,7 +122,7 @@ def test_progress_bar_on_a_terminal_and_silence_off_it(tmp_path):
     import termios
 
     args = ["-m", "crowdfv", "run", str(EXAMPLES / "room.toml"), "--out", str(tmp_path / "o"),
-            "--set", "domain.cell=0.05", "--set", "run.t_end=3.5"]
+            "--set", "domain.cell=0.05", "--set", "run.t_end=12"]  # > 2 s of wall time
     # off a terminal: no bar, one final line
     r = subprocess.run([sys.executable, *args[:-3], "domain.cell=0.25"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and r.stderr.count("\n") == 1 and "simulated" not in r.stderr

@@ -24,13 +24,13 @@ def _check_projection(op, rs, res, rho_max):
     z, w = res.z, res.w
     tol = 1e-10 * rho_max
     assert res.converged
-    assert z.min() >= 0.0
-    assert w.min() >= -tol
-    assert np.max(np.abs(np.minimum(z, w))) <= tol
+    assert z.min(initial=0.0) >= 0.0  # initial=: a random floor can have no cell at all
+    assert w.min(initial=0.0) >= -tol
+    assert np.max(np.abs(np.minimum(z, w)), initial=0.0) <= tol
     new = rs + op.apply(z)
     np.testing.assert_allclose(new, rho_max - (op.L @ z + (rho_max - rs)) + 0.0, atol=1e-12)
-    assert new.max() <= rho_max * (1 + 1e-10)
-    assert new.min() >= -1e-12
+    assert new.max(initial=0.0) <= rho_max * (1 + 1e-10)
+    assert new.min(initial=0.0) >= -1e-12
     # what the floor lost went out through exit faces
     lost = rs.sum() - new.sum()
     np.testing.assert_allclose(lost, np.dot(op.exit_faces, z), atol=1e-10 * max(1.0, rs.sum()))
@@ -196,3 +196,25 @@ def test_pcg_stops_on_the_max_norm_and_reports_iterations():
     assert 1 < its <= 50
     x2, its2 = cg.pcg(M, b, x, lambda r: r, atol=1e-10)
     assert its2 == 0 and np.array_equal(x2, x)
+
+
+def test_geometric_and_ruge_stuben_hierarchies_give_the_same_projection(monkeypatch):
+    import dataclasses
+
+    rng = np.random.default_rng(11)
+    g = _random_grid(rng, 80, 80, holes=0.03)
+    op = cg.CongestionOperator.from_grid(g)
+    rs = np.clip(rng.normal(1.0, 0.35, op.n), 0, None)
+    prob = op.problem(rs, rho_max=1.0)
+    used = []
+    for name in ("_geometric_hierarchy", "_amg_hierarchy"):
+        real = getattr(cg, name)
+        monkeypatch.setattr(cg, name, lambda *a, _r=real, _n=name, **k: used.append(_n) or _r(*a, **k))
+    geo = cg.active_set(prob, inner=cg.amg_inner)
+    assert set(used) == {"_geometric_hierarchy"}
+    used.clear()
+    rs_ = cg.active_set(dataclasses.replace(prob, coords=None), inner=cg.amg_inner)
+    assert set(used) == {"_amg_hierarchy"}
+    for res in (geo, rs_):
+        _check_projection(op, rs, res, 1.0)
+    np.testing.assert_allclose(geo.z, rs_.z, atol=1e-9)
