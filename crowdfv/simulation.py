@@ -31,6 +31,7 @@ True
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -90,6 +91,14 @@ def scheme_for(run):
     if run.scheme == "upwind":
         return tr.upwind
     return tr.make_muscl(tr.LIMITERS[run.limiter])
+
+
+@functools.lru_cache(maxsize=1)
+def _blas_controller():
+    """threadpoolctl's view of the loaded BLAS libraries, made on first use (a limit then costs ~10 us)."""
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
 
 
 @contextlib.contextmanager
@@ -312,6 +321,10 @@ class Simulation:
         (and the LCP is solved again from its solution) when a packed row ends
         on its boundary; at the whole floor it is the floor's LCP.
         """
+        with _blas_controller().limit(limits=1, user_api="blas"):  # also when the user owns the loop
+            return self._project_pinned(rho, dt, capped_over)
+
+    def _project_pinned(self, rho, dt, capped_over):
         op = self.operator
         seed = rho > self.rho_max * (1 + 1e-12)
         if capped_over is not None and capped_over.any():

@@ -203,3 +203,28 @@ def test_the_projection_on_a_working_set_is_the_projection_on_the_floor(monkeypa
     np.testing.assert_allclose(sim.rho, ref.rho, rtol=0, atol=1e-9 * sim.rho_max)
     np.testing.assert_allclose(sim.evacuated, ref.evacuated, rtol=1e-12)
     np.testing.assert_allclose(sim.p, ref.p, rtol=0, atol=1e-8 * max(1.0, ref.p.max()))
+
+
+def test_blas_runs_on_one_thread_inside_the_projection_only():
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+
+    seen = []
+
+    def spy(problem, *, z0=None, inner=cg.auto_inner):
+        seen.append(blas_threads())
+        return cg.active_set(problem, z0=z0, inner=inner)
+
+    from threadpoolctl import threadpool_limits
+
+    if not blas_threads():
+        pytest.skip("threadpoolctl sees no BLAS library")
+    sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.2"])
+    sim = Simulation(sc, lcp_solver=spy)
+    with threadpool_limits(limits=2, user_api="blas"):  # the user's own setting
+        while not seen:
+            sim.step()  # the user's own loop, not run()
+        assert blas_threads() == {2}
+    assert seen[0] == {1}
