@@ -411,8 +411,10 @@ def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
 #: aggregates of the geometric smoothed aggregation: blocks of AGGREGATE x AGGREGATE cells
 AGGREGATE = 3
 #: damping of the Jacobi smoothing of the tentative prolongation (``crowdfv bench perf``'s
-#: packed zone at 10^6 cells: 12 CG iterations at 1.0, 14 at 0.8, 16 at the textbook 2/3)
-SA_OMEGA = 1.0
+#: packed zone at 10^6 cells: 12 CG iterations at 1.0, 13 at 0.9, 14 at 0.8, 16 at the textbook
+#: 2/3). Not 1: at 1 a one-cell aggregate with one neighbour j prolongs to e_j alone, two of them
+#: next to the same j make the coarse operator singular (a wedge's staircase wall does that).
+SA_OMEGA = 0.9
 
 
 class GeometricSA:
@@ -458,23 +460,33 @@ class GeometricSA:
             P = (P0 - AP0).tocsr()
             P.eliminate_zeros()
             alive = np.bincount(P.indices, minlength=blocks.size) > 0
-            if not alive.all():  # an aggregate of one cell without neighbours vanishes at omega = 1
+            if not alive.all():  # (at omega = 1 an aggregate of one cell without neighbours would vanish)
                 P, blocks = P[:, alive].tocsr(), blocks[alive]
             R = P.T.tocsr()
             self.levels.append((A, P, R))
             A = (R @ (A @ P)).tocsr()
             jj, ii = np.divmod(blocks, width)
         self.coarse = A
-        self._lu = splu(A.tocsc()) if A.shape[0] else None
+        self._lu = self._pinv = None
+        if A.shape[0]:
+            try:
+                self._lu = splu(A.tocsc())
+            except RuntimeError:  # singular coarsest operator (dependent prolongation columns): least squares
+                self._pinv = np.linalg.pinv(A.toarray())
 
     def __call__(self, b):
         return self._cycle(0, b)
+
+    def _coarse_solve(self, b):
+        if self._lu is not None:
+            return self._lu.solve(b)
+        return self._pinv @ b if self._pinv is not None else b.copy()
 
     def _cycle(self, k, b):
         from pyamg.amg_core import gauss_seidel
 
         if k == len(self.levels):
-            return self._lu.solve(b) if self._lu is not None else b.copy()
+            return self._coarse_solve(b)
         A, P, R = self.levels[k]
         n = A.shape[0]
         x = np.zeros(n)

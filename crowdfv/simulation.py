@@ -342,8 +342,11 @@ class Simulation:
                 upper = op.upper(rho_max=self.rho_max, dt=dt, h=self.grid.h)[ws.rows]
             problem = ws.problem(rs, rho_max=self.rho_max, upper=upper)
             z0 = self._warm_start(ws.rows) if guess is None else guess(ws.rows)
-            lcp = self.lcp_solver(problem, z0=z0, inner=self.inner)
-            if not lcp.converged:
+            try:
+                lcp = self.lcp_solver(problem, z0=z0, inner=self.inner)
+            except (ArithmeticError, RuntimeError, ValueError, np.linalg.LinAlgError):
+                lcp = None  # a breakdown inside an inner solver (a singular factor, say): the fallback's job
+            if lcp is None or not lcp.converged:
                 fallback = True
                 lcp = self.fallback_solver(problem, z0=None)
                 if not lcp.converged:

@@ -218,3 +218,21 @@ def test_geometric_and_ruge_stuben_hierarchies_give_the_same_projection(monkeypa
     for res in (geo, rs_):
         _check_projection(op, rs, res, 1.0)
     np.testing.assert_allclose(geo.z, rs_.z, atol=1e-9)
+
+
+@pytest.mark.parametrize("omega", [1.0, cg.SA_OMEGA])
+def test_geometric_hierarchy_survives_one_cell_aggregates_sharing_a_neighbour(monkeypatch, omega):
+    # a 30 x 30 packed block with two one-cell spurs on its corner cell (3, 3): (3, 2) and (2, 3) sit
+    # alone in their 3 x 3 blocks; at omega = 1 both prolong to the corner cell only (singular coarse)
+    monkeypatch.setattr(cg, "SA_OMEGA", omega)
+    mask = np.zeros((36, 36), bool)
+    mask[3:33, 3:33] = True
+    mask[3, 2] = mask[2, 3] = True
+    op = cg.CongestionOperator.from_grid(Grid.from_masks(np.ones_like(mask), np.zeros_like(mask)))
+    rows = np.flatnonzero(mask.ravel()[op.cells])
+    M = op.L[rows][:, rows].tocsr()  # Dirichlet all around the set: SPD
+    jj, ii = op.coords
+    vc = cg.GeometricSA(M, jj[rows], ii[rows])
+    b = np.ones(rows.size)
+    x, its = cg.pcg(M, b, None, vc, atol=1e-10)
+    assert np.abs(M @ x - b).max() <= 1e-10 and its < 30

@@ -160,6 +160,17 @@ def test_a_non_converging_solver_falls_back_and_says_so():
     check_state(res.simulation)
 
 
+def test_an_inner_solver_that_breaks_down_is_replaced_by_the_fallback():
+    def broken_inner(M, b, x0=None, *, rows=None, atol=None, context=None):
+        raise RuntimeError("Factor is exactly singular")
+
+    scene = make_scene(domain={"exit": [{"rect": [3.8, 0.8, 4.0, 1.2]}]},
+                       crowd={"group": [{"rect": [0, 0, 4, 2], "density": 0.95}]}, run={"t_end": 2.0})
+    res = simulate(scene, inner=broken_inner)
+    assert res.summary["components"]["lcp_fallbacks"] == res.summary["components"]["pressure_steps"] > 0
+    check_state(res.simulation)
+
+
 def test_outputs_land_on_output_times_and_t_end():
     scene = make_scene(domain={"exit": [{"rect": [3.8, 0.8, 4.0, 1.2]}]},
                        crowd={"group": [{"rect": [0, 0, 2, 2], "density": 0.5}]},
