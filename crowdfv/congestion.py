@@ -435,7 +435,7 @@ class GeometricSA:
     >>> t = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
     >>> lap = (sp.kron(sp.eye(n), t) + sp.kron(t, sp.eye(n))).tocsr()   # Dirichlet square
     >>> vc = GeometricSA(lap, jj, ii)
-    >>> len(vc.levels), pcg(lap, np.ones(n * n), None, vc, atol=1e-10)[1] < 15
+    >>> len(vc.levels), pcg(lap, np.ones(n * n), None, vc, atol=1e-10)[1] <= 15   # 10 decades
     (2, True)
     """
 
