@@ -258,11 +258,11 @@ class CongestionOperator:
         """``L`` on the rows ``rows`` (sorted): Dirichlet (z = 0) on every row outside."""
         rows = np.asarray(rows, dtype=np.int64)
         M = self.L[rows][:, rows] if rows.size < self.n else self.L
-        inside = np.zeros(self.n, dtype=bool)
-        inside[rows] = True
-        local = np.full(self.n, -1, dtype=np.int64)
-        local[rows] = np.arange(rows.size)
-        closed = tuple(local[comp] for comp in self.closed if inside[comp].all())
+        closed = ()
+        if self.closed:  # local indices of the closed components entirely inside
+            local = np.full(self.n, -1, dtype=np.int64)
+            local[rows] = np.arange(rows.size)
+            closed = tuple(local[comp] for comp in self.closed if np.all(local[comp] >= 0))
         boundary = (np.diff(M.indptr) - 1) < self.degree[rows]
         jj, ii = self.coords
         return WorkingSet(rows=rows, M=M.tocsr(), boundary=boundary, closed=closed, red=self.red[rows],
@@ -563,7 +563,7 @@ def predict(problem: LCPProblem, z0, *, sweeps=2, width=2):
     for _ in range(width):
         near_in = adj @ near_in
         near_out = adj @ near_out
-    band = ((near_in > 0) & (near_out > 0)) | (c < -problem.tol)
+    band = ((near_in > 0) & (near_out > 0)) | ((c < -problem.tol) & (act == 0))
     d = M.diagonal()
     parts = []
     for colour in (problem.red, ~problem.red):

@@ -67,14 +67,21 @@ def test_an_uncapped_run_is_the_seed_model_to_the_last_digit(tmp_path):
 
     The golden file was written before door capacities existed and rewritten once, when the
     projection moved onto a working set around the packed zone (the sums changed order: at most
-    1.4e-14 persons apart in ``evacuated``, 1.3e-16 in ``mass_error``), and its ``lcp_iterations``
-    column when the predictor went from 2 to 4 sweeps (the physics columns did not change).
+    1.4e-14 persons apart in ``evacuated``, 1.3e-16 in ``mass_error``). The ``lcp_iterations``
+    column (solver effort, not a model output) is left out of the comparison: the predictor's
+    tuning changes it and nothing else.
     """
     sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.2", "run.t_end=15"])
     res = simulate(sc, out_dir=tmp_path)
     assert res.summary["components"]["door_capacity"] is False
     golden = ROOT / "tests" / "data" / "room_uncapped_h0.2_t15.csv"
-    assert (tmp_path / "timeseries.csv").read_text() == golden.read_text()
+
+    def physics(path):  # every column, as written, but the solver's effort
+        rows = [line.split(",") for line in path.read_text().splitlines()]
+        drop = rows[0].index("lcp_iterations")
+        return [row[:drop] + row[drop + 1:] for row in rows]
+
+    assert physics(tmp_path / "timeseries.csv") == physics(golden)
 
 
 def test_a_capacity_that_never_binds_gives_the_uncapped_result():
