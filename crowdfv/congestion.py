@@ -501,8 +501,8 @@ class GeometricSA:
             (self.levels[0][0] if self.levels else self.coarse).nnz, 1)
 
 
-#: rows at or below which the inner solves are direct (``crowdfv bench step``: at 9,000 rows
-#: SuperLU factors in 35 ms, an AMG hierarchy sets up in 14 ms and CG solves in 12 ms)
+#: rows at or below which the inner solves are direct (a square room to a door, one solve to 1e-11:
+#: at 3,000 rows SuperLU and geometric AMG + CG both take 4-7 ms, at 9,000 rows 21-27 ms vs 13-14 ms)
 AMG_ROWS = 3000
 
 
