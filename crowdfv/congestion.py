@@ -381,16 +381,19 @@ def _amg_hierarchy(M):
 
 
 def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
-    """CG preconditioned by a Ruge-Stuben AMG V-cycle (pyamg), warm-started from ``x0``.
+    """CG preconditioned by an AMG V-cycle, warm-started from ``x0``, to ``max|b - M x| <= atol``.
 
-    Every connection strong (the operator is a graph Laplacian: all its
-    off-diagonal entries are -1), direct interpolation, one forward Gauss-Seidel sweep before the coarse
-    correction and one backward after (a symmetric V-cycle, so CG applies).
+    The hierarchy is :class:`GeometricSA` when the LCP knows the grid position
+    of its rows (``context["coords"]``, set by :func:`active_set` from
+    :attr:`LCPProblem.coords`), else pyamg's Ruge-Stuben (every connection
+    strong: the operator is a graph Laplacian, all its off-diagonal entries
+    are -1; direct interpolation; one forward Gauss-Seidel sweep before the
+    coarse correction and one backward after, a symmetric V-cycle).
     The hierarchy is kept in ``context`` and reused by the next solve of the
     same LCP on the same rows (the tight solve after a loose one). A set that
     changed by even a few rows gets a new hierarchy: with the old one (a Jacobi
-    step on the new rows) CG needs two to three times the iterations, which
-    costs more than the setup (``crowdfv bench perf``, 10^6 cells).
+    step on the new rows) CG needs 11-12 iterations instead of 8-9 for the
+    tight solve, which costs more than the setup (``crowdfv bench perf``, 10^6 cells).
     """
     if M.shape[0] == 0:
         return np.zeros(0), 0
