@@ -214,11 +214,14 @@ class CongestionOperator:
         return -(self.L @ z)
 
     @cached_property
+    def whole(self) -> "WorkingSet":
+        """The operator on all its rows, as a :class:`WorkingSet` (computed once: the floor does not change)."""
+        return self.restrict(np.arange(self.n))
+
+    @property
     def adjacency(self):
-        """The pattern of ``L`` with unit entries (computed once: the floor does not change)."""
-        adj = self.L.copy()
-        adj.data = np.ones_like(adj.data)
-        return adj
+        """The pattern of ``L`` with unit entries."""
+        return self.whole.adjacency
 
     @cached_property
     def coords(self):
@@ -275,10 +278,8 @@ class CongestionOperator:
         return np.where(self.capped, self.capacity * self.door_width * dt / (h * h), rho_max)
 
     def problem(self, rho_star_rows, *, rho_max, tol=1e-11, upper=None) -> LCPProblem:
-        """The LCP of a step: ``c = upper - rho*`` (``upper`` defaults to ``rho_max``)."""
-        bound = rho_max if upper is None else upper
-        return LCPProblem(M=self.L, c=bound - rho_star_rows, closed=self.closed, tol=tol * rho_max,
-                          red=self.red, adjacency=self.adjacency, coords=self.coords)
+        """The LCP of a step on the whole floor: ``c = upper - rho*`` (``upper`` defaults to ``rho_max``)."""
+        return self.whole.problem(rho_star_rows, rho_max=rho_max, tol=tol, upper=upper)
 
 
 _CROSS = ndimage.generate_binary_structure(2, 1)
@@ -368,10 +369,6 @@ def pcg(M, b, x0, precondition, *, atol, maxiter=200):
     return x, maxiter
 
 
-def _geometric_hierarchy(M, jj, ii):
-    return GeometricSA(M, jj, ii)
-
-
 def _amg_hierarchy(M):
     import pyamg
 
@@ -403,7 +400,7 @@ def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
         precondition = cached[1]
     else:
         if coords is not None:
-            precondition = _geometric_hierarchy(M, coords[0][rows], coords[1][rows])
+            precondition = GeometricSA(M, coords[0][rows], coords[1][rows])
         else:
             precondition = _amg_hierarchy(M).aspreconditioner(cycle="V")
         if context is not None and rows is not None:

@@ -284,15 +284,15 @@ class Simulation:
         z = None
         hi = float(rho.max(initial=0.0))
         over = hi > self.rho_max * (1 + 1e-12)
-        capped_over = None
+        capped_over = upper = None
         if self._capped.size and self.operator.has_capacity:  # a door fed beyond its capacity: projection too
             op = self.operator
-            budget = op.upper(rho_max=self.rho_max, dt=dt, h=g.h)[op.capped]
-            capped_over = rho.ravel()[op.cells[op.capped]] > budget * (1 + 1e-12)
+            upper = op.upper(rho_max=self.rho_max, dt=dt, h=g.h)  # per row: rho_max, or the door's budget
+            capped_over = rho.ravel()[op.cells[op.capped]] > upper[op.capped] * (1 + 1e-12)
             over = over or bool(capped_over.any())
         if over:
             t0 = time.perf_counter()
-            z, lcp, fallback, delta, why = self._project(rho, dt, capped_over)
+            z, lcp, fallback, delta, why = self._project(rho, capped_over, upper)
             if why is not None:
                 return None, why
             rho.ravel()[self.operator.cells[z.rows]] += delta
@@ -313,18 +313,19 @@ class Simulation:
             return None, f"rho = {rho.flat[worst]:.6g} at {self.grid.cell_at(j, i)}"
         return (rho, out, z, lcp, fallback, lo, hi), None
 
-    def _project(self, rho, dt, capped_over):
+    def _project(self, rho, capped_over, upper):
         """The LCP of the step on a working set around the over-full cells and the last packed zone.
 
         Returns ``(z, lcp, fallback, delta, why)``: the solution on the set's rows,
-        the density change of those rows, or ``why`` it failed. The set grows
-        (and the LCP is solved again from its solution) when a packed row ends
-        on its boundary; at the whole floor it is the floor's LCP.
+        the density change of those rows, or ``why`` it failed. ``upper`` is the
+        bound of every operator row when doors have a capacity (None otherwise).
+        The set grows (and the LCP is solved again from its solution) when a
+        packed row ends on its boundary; at the whole floor it is the floor's LCP.
         """
         with _blas_controller().limit(limits=1, user_api="blas"):  # also when the user owns the loop
-            return self._project_pinned(rho, dt, capped_over)
+            return self._project_pinned(rho, capped_over, upper)
 
-    def _project_pinned(self, rho, dt, capped_over):
+    def _project_pinned(self, rho, capped_over, upper):
         op = self.operator
         seed = rho > self.rho_max * (1 + 1e-12)
         if capped_over is not None and capped_over.any():
@@ -337,10 +338,7 @@ class Simulation:
         while True:
             ws = op.working_set(seed, width=width)
             rs = rho.ravel()[op.cells[ws.rows]]
-            upper = None
-            if op.has_capacity:
-                upper = op.upper(rho_max=self.rho_max, dt=dt, h=self.grid.h)[ws.rows]
-            problem = ws.problem(rs, rho_max=self.rho_max, upper=upper)
+            problem = ws.problem(rs, rho_max=self.rho_max, upper=None if upper is None else upper[ws.rows])
             z0 = self._warm_start(ws.rows) if guess is None else guess(ws.rows)
             try:
                 lcp = self.lcp_solver(problem, z0=z0, inner=self.inner)

@@ -95,13 +95,17 @@ def test_one_cell_corridor_to_an_exit_pushes_the_excess_out():
     np.testing.assert_allclose(np.dot(op.exit_faces, res.z), 0.3, atol=1e-12)
 
 
+def _over_full(seed, n, *, holes, spread):
+    """A random floor of n x n cells with rho* ~ N(1, spread) (rho_max 1): ``(op, rho*, problem)``."""
+    rng = np.random.default_rng(seed)
+    op = cg.CongestionOperator.from_grid(_random_grid(rng, n, n, holes=holes))
+    rs = np.clip(rng.normal(1.0, spread, op.n), 0, None)
+    return op, rs, op.problem(rs, rho_max=1.0)
+
+
 @pytest.mark.parametrize("inner", [cg.direct_inner, cg.amg_inner, cg.auto_inner])
 def test_inner_solvers_agree(inner):
-    rng = np.random.default_rng(7)
-    g = _random_grid(rng, 90, 90, holes=0.02)
-    op = cg.CongestionOperator.from_grid(g)
-    rs = np.clip(rng.normal(1.0, 0.3, op.n), 0, None)
-    prob = op.problem(rs, rho_max=1.0)
+    op, rs, prob = _over_full(7, 90, holes=0.02, spread=0.3)
     res = cg.active_set(prob, inner=inner)
     _check_projection(op, rs, res, 1.0)
     assert res.active > cg.AMG_ROWS  # the AMG branch of auto_inner is exercised
@@ -157,11 +161,7 @@ def test_working_set_boundary_marks_rows_with_a_neighbour_outside():
 
 
 def test_loose_inner_solves_give_the_tight_answer():
-    rng = np.random.default_rng(3)
-    g = _random_grid(rng, 90, 90, holes=0.02)
-    op = cg.CongestionOperator.from_grid(g)
-    rs = np.clip(rng.normal(1.0, 0.3, op.n), 0, None)
-    prob = op.problem(rs, rho_max=1.0)
+    op, rs, prob = _over_full(3, 90, holes=0.02, spread=0.3)
     tight = cg.active_set(prob, inner=cg.amg_inner, inner_rtol=0.0)
     loose = cg.active_set(prob, inner=cg.amg_inner, inner_rtol=1e-2)
     for res in (tight, loose):
@@ -201,17 +201,13 @@ def test_pcg_stops_on_the_max_norm_and_reports_iterations():
 def test_geometric_and_ruge_stuben_hierarchies_give_the_same_projection(monkeypatch):
     import dataclasses
 
-    rng = np.random.default_rng(11)
-    g = _random_grid(rng, 80, 80, holes=0.03)
-    op = cg.CongestionOperator.from_grid(g)
-    rs = np.clip(rng.normal(1.0, 0.35, op.n), 0, None)
-    prob = op.problem(rs, rho_max=1.0)
+    op, rs, prob = _over_full(11, 80, holes=0.03, spread=0.35)
     used = []
-    for name in ("_geometric_hierarchy", "_amg_hierarchy"):
+    for name in ("GeometricSA", "_amg_hierarchy"):
         real = getattr(cg, name)
         monkeypatch.setattr(cg, name, lambda *a, _r=real, _n=name, **k: used.append(_n) or _r(*a, **k))
     geo = cg.active_set(prob, inner=cg.amg_inner)
-    assert set(used) == {"_geometric_hierarchy"}
+    assert set(used) == {"GeometricSA"}
     used.clear()
     rs_ = cg.active_set(dataclasses.replace(prob, coords=None), inner=cg.amg_inner)
     assert set(used) == {"_amg_hierarchy"}
