@@ -405,6 +405,8 @@ def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
             precondition = _amg_hierarchy(M).aspreconditioner(cycle="V")
         if context is not None and rows is not None:
             context["amg"] = (np.array(rows), precondition)
+    if hasattr(precondition, "solve"):  # a compiled hierarchy runs the whole CG loop itself
+        return precondition.solve(b, x0, atol=atol)
     return pcg(M, b, x0, precondition, atol=atol)
 
 
@@ -415,6 +417,8 @@ AGGREGATE = 3
 #: 2/3). Not 1: at 1 a one-cell aggregate with one neighbour j prolongs to e_j alone, two of them
 #: next to the same j make the coarse operator singular (a wedge's staircase wall does that).
 SA_OMEGA = 0.9
+#: precision of the V-cycle (the preconditioner); CG itself runs in float64
+CYCLE_DTYPE = np.float32
 
 
 class GeometricSA:
@@ -424,81 +428,106 @@ class GeometricSA:
     :data:`AGGREGATE` x :data:`AGGREGATE` grid positions; the tentative
     prolongation (piecewise constant on the blocks) is smoothed by one damped
     Jacobi step, the coarse operators are Galerkin products, the coarsest
-    level is factorised (SuperLU). The setup is a few sparse products (no
-    strength graph, no aggregation search): about a third of a Ruge-Stuben
-    setup on the packed zone of 10^6 cells, with operator complexity 1.2
-    instead of 2.2. Smoothing: one forward Gauss-Seidel sweep before the
-    coarse correction, one backward after, so the V-cycle is symmetric
-    positive definite and a CG preconditioner.
+    level (at most ``max_coarse`` rows) is solved densely (Cholesky; a
+    pseudo-inverse if it is singular). Smoothing: one forward Gauss-Seidel
+    sweep before the coarse correction, one backward after, so the V-cycle
+    is symmetric positive definite and a CG preconditioner.
+
+    Every level is a 9-point stencil on grid positions, so setup, V-cycle and
+    the whole CG loop (:meth:`solve`) are compiled kernels
+    (:mod:`crowdfv._multigrid`, numba): no strength graph, no aggregation
+    search, no sparse matrix products, no Python call per level. ``M`` must
+    couple each row only to rows at most one cell away (``jj``, ``ii``: the
+    rows' grid positions); the floor operator does.
 
     >>> n = 60; jj, ii = np.divmod(np.arange(n * n), n)
     >>> t = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
     >>> lap = (sp.kron(sp.eye(n), t) + sp.kron(t, sp.eye(n))).tocsr()   # Dirichlet square
     >>> vc = GeometricSA(lap, jj, ii)
-    >>> len(vc.levels), pcg(lap, np.ones(n * n), None, vc, atol=1e-10)[1] <= 15   # 10 decades
-    (2, True)
+    >>> x, its = vc.solve(np.ones(n * n), None, atol=1e-10)           # 10 decades
+    >>> vc.sizes, its <= 15, bool(np.abs(lap @ x - 1.0).max() <= 1e-10)
+    ((3600, 400, 49), True, True)
     """
 
     def __init__(self, M, jj, ii, *, max_coarse=300):
-        from scipy.sparse.linalg import splu
+        from . import _multigrid as mg
 
-        A = M.tocsr()
-        self.levels = []  # (A, P, R) of each level above the coarsest
-        while A.shape[0] > max_coarse:
-            n = A.shape[0]
-            width = int(ii.max()) // AGGREGATE + 2
-            key = (jj // AGGREGATE) * width + ii // AGGREGATE
-            used = np.zeros(int(key.max()) + 1, dtype=bool)
-            used[key] = True
-            blocks = np.flatnonzero(used)
-            if blocks.size >= n:
+        A = sp.csr_matrix(M)
+        A.sum_duplicates()
+        jj, ii = np.asarray(jj, dtype=np.int64), np.asarray(ii, dtype=np.int64)
+        H, W, oy, ox, self._pos, D, E, N, ok = mg.fine_level(A.indptr, A.indices, A.data, jj, ii)
+        if not ok:
+            raise ValueError("GeometricSA: the operator must be a symmetric 5-point stencil on the grid "
+                             "positions (jj, ii) of its rows, with a positive diagonal")
+        levels = [(H, W, D, E, N, np.zeros_like(D), np.zeros_like(D))]
+        tables = []
+        sizes = [jj.size]
+        while sizes[-1] > max_coarse:
+            H, W, D, E, N, NE, NW = levels[-1]
+            cH, cW, oy, ox, by, bx = mg.block_tables(H, W, oy, ox, AGGREGATE)
+            dinv = np.divide(1.0, D, out=np.zeros_like(D), where=D > 0)
+            *coarse, rows, ok = mg.coarsen(D, dinv, E, N, NE, NW, H, W, by, bx, cH, cW, SA_OMEGA)
+            if not ok or rows >= sizes[-1]:
                 break
-            agg = (np.cumsum(used) - 1)[key]
-            P0 = sp.csr_matrix((np.ones(n), agg, np.arange(n + 1)), shape=(n, blocks.size))
-            AP0 = (A @ P0).tocsr()
-            AP0.data *= np.repeat(SA_OMEGA / A.diagonal(), np.diff(AP0.indptr))
-            P = (P0 - AP0).tocsr()
-            P.eliminate_zeros()
-            alive = np.bincount(P.indices, minlength=blocks.size) > 0
-            if not alive.all():  # (at omega = 1 an aggregate of one cell without neighbours would vanish)
-                P, blocks = P[:, alive].tocsr(), blocks[alive]
-            R = P.T.tocsr()
-            self.levels.append((A, P, R))
-            A = (R @ (A @ P)).tocsr()
-            jj, ii = np.divmod(blocks, width)
-        self.coarse = A
-        self._lu = self._pinv = None
-        if A.shape[0]:
-            try:
-                self._lu = splu(A.tocsc())
-            except RuntimeError:  # singular coarsest operator (dependent prolongation columns): least squares
-                self._pinv = np.linalg.pinv(A.toarray())
+            tables.append((by, bx))
+            levels.append((cH, cW, *coarse))
+            sizes.append(int(rows))
+        self.sizes = tuple(sizes)
+        H, W = (np.array([lev[i] for lev in levels], dtype=np.int64) for i in range(2))
+        offsets = lambda v: np.concatenate([[0], np.cumsum(v)]).astype(np.int64)  # noqa: E731
+        BY = np.concatenate([t[0] for t in tables] + [np.zeros(1, np.int64)])
+        BX = np.concatenate([t[1] for t in tables] + [np.zeros(1, np.int64)])
+        self._geometry = (len(levels), offsets(H * W), H, W, offsets(H), offsets(W), BY, BX, SA_OMEGA)
+        D, E, N, NE, NW = (np.concatenate([lev[i] for lev in levels]) for i in range(2, 7))
+        DINV = np.divide(1.0, D, out=np.zeros_like(D), where=D > 0)
+        cpos, dense = mg.coarsest(*levels[-1][2:], levels[-1][0], levels[-1][1])
+        cinv = np.ascontiguousarray(_dense_inverse(dense))
+        self._operator = tuple(levels[0][2:5])  # (D, E, N) of M, float64: CG's operator
+        self._arrays = tuple(a.astype(CYCLE_DTYPE) for a in (D, DINV, E, N, NE, NW)) + (
+            cpos, cinv.astype(CYCLE_DTYPE))
+        self._nnz = [int(np.count_nonzero(lev[2]) + 2 * sum(np.count_nonzero(lev[i]) for i in range(3, 7)))
+                     for lev in levels]
 
-    def __call__(self, b):
-        return self._cycle(0, b)
+    def __call__(self, r):
+        """One V-cycle applied to the residual ``r``."""
+        from . import _multigrid as mg
 
-    def _coarse_solve(self, b):
-        if self._lu is not None:
-            return self._lu.solve(b)
-        return self._pinv @ b if self._pinv is not None else b.copy()
+        return mg.vcycle(*self._geometry, *self._arrays, self._pos, np.ascontiguousarray(r, dtype=float))
 
-    def _cycle(self, k, b):
-        from pyamg.amg_core import gauss_seidel
+    def solve(self, b, x0=None, *, atol, maxiter=200):
+        """CG on the finest operator preconditioned by this V-cycle, to ``max|b - M x| <= atol``.
 
-        if k == len(self.levels):
-            return self._coarse_solve(b)
-        A, P, R = self.levels[k]
-        n = A.shape[0]
-        x = np.zeros(n)
-        gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, n, 1)
-        x += P @ self._cycle(k + 1, R @ (b - A @ x))
-        gauss_seidel(A.indptr, A.indices, A.data, x, b, n - 1, -1, -1)
-        return x
+        Returns ``(x, iterations)`` like :func:`pcg`; a residual that stops
+        being finite raises ``FloatingPointError``.
+        """
+        from . import _multigrid as mg
+
+        x = np.zeros(self.sizes[0]) if x0 is None else np.array(x0, dtype=float)
+        its = mg.pcg(*self._geometry, *self._arrays, self._pos, *self._operator,
+                     np.ascontiguousarray(b, dtype=float), x, float(atol), int(maxiter))
+        if its < 0:
+            raise FloatingPointError("GeometricSA.solve: the CG residual is not finite")
+        return x, its
 
     @property
     def operator_complexity(self):
-        return (sum(A.nnz for A, _, _ in self.levels) + self.coarse.nnz) / max(
-            (self.levels[0][0] if self.levels else self.coarse).nnz, 1)
+        return sum(self._nnz) / max(self._nnz[0], 1)
+
+
+def _dense_inverse(A):
+    """Inverse of the (small, symmetric) coarsest operator; its pseudo-inverse if it is singular."""
+    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+    if A.shape[0] == 0:
+        return A.copy()
+    try:
+        factor = cho_factor(A)
+        pivots = np.abs(np.diag(factor[0]))
+        if pivots.min() > 1e-7 * pivots.max():  # (a tiny pivot: numerically singular)
+            return cho_solve(factor, np.eye(A.shape[0]))
+    except LinAlgError:
+        pass
+    return np.linalg.pinv(A)
 
 
 #: rows at or below which the inner solves are direct (a square room to a door, one solve to 1e-11:
