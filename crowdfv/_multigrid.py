@@ -39,12 +39,14 @@ def fine_level(indptr, indices, data, jj, ii):
 
     Returns ``(H, W, oy, ox, pos, D, E, N, ok)``: ``pos[r]`` the padded
     position of row ``r``; ``ok`` False unless the matrix is a symmetric
-    5-point stencil with a positive diagonal.
+    5-point stencil.
     """
     n = jj.size
-    oy, ox = jj.min(), ii.min()
-    H = jj.max() - oy + 3
-    W = ii.max() - ox + 3
+    oy, ox, H, W = 0, 0, 2, 2
+    if n:
+        oy, ox = jj.min(), ii.min()
+        H = jj.max() - oy + 3
+        W = ii.max() - ox + 3
     pos = np.empty(n, np.int64)
     for r in range(n):
         pos[r] = (jj[r] - oy + 1) * W + ii[r] - ox + 1
@@ -72,9 +74,38 @@ def fine_level(indptr, indices, data, jj, ii):
                 ok = False
     for r in range(n):
         p = pos[r]
-        if not D[p] > 0.0 or E[p] != Wv[p + 1] or N[p] != S[p + W]:
+        if E[p] != Wv[p + 1] or N[p] != S[p + W]:
             ok = False
     return H, W, oy, ox, pos, D, E, N, ok
+
+
+@njit(cache=True)
+def principal_level(DG, EG, NG, WG, gpos, jj, ii):
+    """Level 0 of a principal submatrix of a stencil operator: the rows at padded positions
+    ``gpos`` of a frame of width ``WG`` (grid positions ``jj``, ``ii``), with the couplings to
+    rows outside dropped (Dirichlet) and the diagonal kept. Returns ``(H, W, oy, ox, pos, D,
+    E, N)`` like :func:`fine_level`."""
+    n = jj.size
+    oy, ox = jj.min(), ii.min()
+    H = jj.max() - oy + 3
+    W = ii.max() - ox + 3
+    pos = np.empty(n, np.int64)
+    row = np.zeros(H * W, np.bool_)
+    D = np.zeros(H * W)
+    E = np.zeros(H * W)
+    N = np.zeros(H * W)
+    for r in range(n):
+        p = (jj[r] - oy + 1) * W + ii[r] - ox + 1
+        pos[r] = p
+        row[p] = True
+        D[p] = DG[gpos[r]]
+    for r in range(n):
+        p = pos[r]
+        if row[p + 1]:
+            E[p] = EG[gpos[r]]
+        if row[p + W]:
+            N[p] = NG[gpos[r]]
+    return H, W, oy, ox, pos, D, E, N
 
 
 @njit(cache=True)
@@ -94,90 +125,156 @@ def block_tables(H, W, oy, ox, block):
 
 
 @njit(cache=True)
+def _tables():
+    """Index tables of :func:`coarsen` on the 3 x 3 block slots ``(du + 1) * 3 + dv + 1``.
+
+    ``comb[jb, s]``: the slot, relative to a row's block, of prolongation slot ``s`` of a
+    neighbour whose block sits at ``jb`` (-1: out of reach, never for 3 x 3 blocks);
+    ``pairs_t[s, :pairs_n[s]]`` / ``pairs_u[...]``: for a prolongation slot ``s`` of the row,
+    the slots ``t`` of ``A P`` that fall on the upper half of the coarse stencil row of
+    block ``s``, and that half's index (0 centre, 1 east, 2 north, 3 north-east, 4 north-west).
+    """
+    comb = np.full((9, 9), -1, np.int64)
+    for jb in range(9):
+        for s in range(9):
+            du = jb // 3 - 1 + s // 3 - 1
+            dv = jb % 3 - 1 + s % 3 - 1
+            if -1 <= du <= 1 and -1 <= dv <= 1:
+                comb[jb, s] = (du + 1) * 3 + dv + 1
+    pairs_n = np.zeros(9, np.int64)
+    pairs_t = np.zeros((9, 9), np.int64)
+    pairs_u = np.zeros((9, 9), np.int64)
+    for a in range(9):
+        for b in range(9):
+            du = b // 3 - a // 3
+            dv = b % 3 - a % 3
+            u = -1
+            if du == 0 and dv == 0:
+                u = 0
+            elif du == 0 and dv == 1:
+                u = 1
+            elif du == 1 and dv == 0:
+                u = 2
+            elif du == 1 and dv == 1:
+                u = 3
+            elif du == 1 and dv == -1:
+                u = 4
+            if u >= 0:
+                pairs_t[a, pairs_n[a]] = b
+                pairs_u[a, pairs_n[a]] = u
+                pairs_n[a] += 1
+    return comb, pairs_n, pairs_t, pairs_u
+
+
+@njit(cache=True)
 def coarsen(D, DINV, E, N, NE, NW, H, W, by, bx, cH, cW, omega):
     """The Galerkin coarse operator ``P^T A P`` of smoothed aggregation on the blocks of
-    ``by``/``bx``: ``(cD, cE, cN, cNE, cNW, rows, ok)``, ``rows`` the coarse rows (blocks
-    holding a row), ``ok`` False if a coarse coupling falls outside the 9-point stencil."""
-    # the prolongation's nonzeros per fine position (at most 4 blocks): coarse position, weight
-    pn = np.zeros(H * W, np.int64)
-    pc = np.empty((H * W, 4), np.int64)
-    pw = np.empty((H * W, 4))
-    a = np.zeros((3, 3))
-    w = np.zeros((3, 3))
+    ``by``/``bx``: ``(cD, cE, cN, cNE, cNW, rows)``, ``rows`` the coarse rows (blocks
+    holding a row).
+
+    Two passes over the rows: the prolongation's nonzeros of each (at most 4: the blocks
+    around a corner), as slots of the 3 x 3 blocks around its own; then per row ``p`` the
+    row of ``A P`` (9 block slots: a fine cell two cells away from ``p`` lies in a block next
+    to ``p``'s, for 3 x 3 blocks) and its products with ``P``'s row into the upper half of the
+    coarse stencil (the lower half is the other block's row).
+    """
+    HW = H * W
+    comb, pairs_n, pairs_t, pairs_u = _tables()
+    pn = np.zeros(HW, np.int64)
+    ps = np.empty((HW, 4), np.int64)
+    pw = np.empty((HW, 4))
+    a = np.zeros(9)
+    w = np.zeros(9)
+    rowb = np.zeros(3, np.int64)
+    offs = np.array([-W - 1, -W, -W + 1, -1, 0, 1, W - 1, W, W + 1])
+    coff = np.array([-cW - 1, -cW, -cW + 1, -1, 0, 1, cW - 1, cW, cW + 1])
     for y in range(1, H - 1):
+        for d in range(3):
+            rowb[d] = by[y + d - 1] - by[y] + 1
         for x in range(1, W - 1):
             p = y * W + x
             if DINV[p] == 0.0:
                 continue
-            a[1, 1] = D[p]
-            a[1, 2] = E[p]
-            a[1, 0] = E[p - 1]
-            a[2, 1] = N[p]
-            a[0, 1] = N[p - W]
-            a[2, 2] = NE[p]
-            a[0, 0] = NE[p - W - 1]
-            a[2, 0] = NW[p]
-            a[0, 2] = NW[p - W + 1]
-            w[:, :] = 0.0
-            w[1, 1] = 1.0
-            for dy in range(3):
-                u = by[y + dy - 1] - by[y] + 1
-                for dx in range(3):
-                    if a[dy, dx] != 0.0:
-                        w[u, bx[x + dx - 1] - bx[x] + 1] -= omega * DINV[p] * a[dy, dx]
-            k = 0
-            for u in range(3):
-                for v in range(3):
-                    if w[u, v] != 0.0:
-                        pc[p, k] = (by[y] + u - 1) * cW + bx[x] + v - 1
-                        pw[p, k] = w[u, v]
-                        k += 1
-            pn[p] = k
-    full = np.zeros((5, cH * cW))  # centre, east, north, north-east, north-west
-    ok = True
-    offsets = np.array([-W - 1, -W, -W + 1, -1, 0, 1, W - 1, W, W + 1])
-    for y in range(1, H - 1):
-        for x in range(1, W - 1):
-            p = y * W + x
-            if DINV[p] == 0.0:
-                continue
-            a[1, 1] = D[p]
-            a[1, 2] = E[p]
-            a[1, 0] = E[p - 1]
-            a[2, 1] = N[p]
-            a[0, 1] = N[p - W]
-            a[2, 2] = NE[p]
-            a[0, 0] = NE[p - W - 1]
-            a[2, 0] = NW[p]
-            a[0, 2] = NW[p - W + 1]
+            a[4] = D[p]
+            a[5] = E[p]
+            a[3] = E[p - 1]
+            a[7] = N[p]
+            a[1] = N[p - W]
+            a[8] = NE[p]
+            a[0] = NE[p - W - 1]
+            a[6] = NW[p]
+            a[2] = NW[p - W + 1]
+            w[:] = 0.0
+            w[4] = 1.0
+            sc = omega * DINV[p]
             for q in range(9):
-                aij = a[q // 3, q % 3]
-                if aij == 0.0:
-                    continue
-                j = p + offsets[q]
-                for s in range(pn[p]):
-                    ci = pc[p, s]
-                    f = pw[p, s] * aij
+                if a[q] != 0.0:
+                    w[rowb[q // 3] * 3 + bx[x + q % 3 - 1] - bx[x] + 1] -= sc * a[q]
+            k = 0
+            for q in range(9):
+                if w[q] != 0.0:
+                    ps[p, k] = q
+                    pw[p, k] = w[q]
+                    k += 1
+            pn[p] = k
+    full = np.zeros((5, cH * cW))
+    ap = np.zeros(9)
+    for y in range(1, H - 1):
+        for d in range(3):
+            rowb[d] = by[y + d - 1] - by[y] + 1
+        for x in range(1, W - 1):
+            p = y * W + x
+            if DINV[p] == 0.0:
+                continue
+            a[4] = D[p]
+            a[5] = E[p]
+            a[3] = E[p - 1]
+            a[7] = N[p]
+            a[1] = N[p - W]
+            a[8] = NE[p]
+            a[0] = NE[p - W - 1]
+            a[6] = NW[p]
+            a[2] = NW[p - W + 1]
+            ap[:] = 0.0
+            for q in range(9):
+                aq = a[q]
+                if aq != 0.0:
+                    j = p + offs[q]
+                    jb = rowb[q // 3] * 3 + bx[x + q % 3 - 1] - bx[x] + 1
                     for t in range(pn[j]):
-                        rel = pc[j, t] - ci
-                        g = f * pw[j, t]
-                        if rel == 0:
-                            full[0, ci] += g
-                        elif rel == 1:
-                            full[1, ci] += g
-                        elif rel == cW:
-                            full[2, ci] += g
-                        elif rel == cW + 1:
-                            full[3, ci] += g
-                        elif rel == cW - 1:
-                            full[4, ci] += g
-                        elif not (rel == -1 or rel == -cW or rel == -cW - 1 or rel == -cW + 1):
-                            ok = False  # (the lower half is the other block's row)
+                        ap[comb[jb, ps[j, t]]] += aq * pw[j, t]
+            base = by[y] * cW + bx[x]
+            for s in range(pn[p]):
+                os = ps[p, s]
+                ci = base + coff[os]
+                f = pw[p, s]
+                for m in range(pairs_n[os]):
+                    full[pairs_u[os, m], ci] += f * ap[pairs_t[os, m]]
     rows = 0
     for c in range(cH * cW):
         if full[0, c] > 0.0:
             rows += 1
-    return full[0].copy(), full[1].copy(), full[2].copy(), full[3].copy(), full[4].copy(), rows, ok
+    return full[0].copy(), full[1].copy(), full[2].copy(), full[3].copy(), full[4].copy(), rows
+
+
+@njit(cache=True)
+def extents(D, H, W):
+    """Per padded row, the first and last position holding a row (``lo > hi`` for none): every
+    level kernel loops over these spans only (a packed zone fills its rows' spans, not its box)."""
+    lo = np.ones(H, np.int64)
+    hi = np.zeros(H, np.int64)
+    for y in range(1, H - 1):
+        first = -1
+        last = -1
+        for x in range(1, W - 1):
+            if D[y * W + x] > 0.0:
+                if first < 0:
+                    first = x
+                last = x
+        if first > 0:
+            lo[y] = first
+            hi[y] = last
+    return lo, hi
 
 
 @njit(cache=True, inline="always")
@@ -190,97 +287,140 @@ def _apply_at(D, E, N, NE, NW, x, p, W, nine):
 
 
 @njit(cache=True, inline="always")
-def _sweep_forward(DINV, E, N, NE, NW, x, b, s, H, W, nine):
-    """Lexicographic Gauss-Seidel over the level at ``s``, the west neighbour kept in a register."""
-    for y in range(1, H - 1):
-        base = s + y * W
-        left = 0.0
-        for i in range(1, W - 1):
-            p = base + i
-            acc = b[p] - E[p] * x[p + 1] - E[p - 1] * left - N[p] * x[p + W] - N[p - W] * x[p - W]
-            if nine:
-                acc -= (NE[p] * x[p + W + 1] + NE[p - W - 1] * x[p - W - 1]
-                        + NW[p] * x[p + W - 1] + NW[p - W + 1] * x[p - W + 1])
-            left = acc * DINV[p]
-            x[p] = left
+def _upper_at(E, N, NE, NW, x, p, W, nine):
+    """The couplings of ``p`` to its east and northern neighbours, applied to ``x``."""
+    acc = E[p] * x[p + 1] + N[p] * x[p + W]
+    if nine:
+        acc += NE[p] * x[p + W + 1] + NW[p] * x[p + W - 1]
+    return acc
 
 
 @njit(cache=True, inline="always")
-def _sweep_backward(DINV, E, N, NE, NW, x, b, s, H, W, nine):
-    """The same sweep in reverse order (the adjoint of the forward sweep)."""
-    for y in range(H - 2, 0, -1):
-        base = s + y * W
-        right = 0.0
-        for i in range(W - 2, 0, -1):
-            p = base + i
-            acc = b[p] - E[p] * right - E[p - 1] * x[p - 1] - N[p] * x[p + W] - N[p - W] * x[p - W]
-            if nine:
-                acc -= (NE[p] * x[p + W + 1] + NE[p - W - 1] * x[p - W - 1]
-                        + NW[p] * x[p + W - 1] + NW[p - W + 1] * x[p - W + 1])
-            right = acc * DINV[p]
-            x[p] = right
+def _lower_at(E, N, NE, NW, x, p, W, nine):
+    """The couplings of ``p`` to its west and southern neighbours, applied to ``x``."""
+    acc = E[p - 1] * x[p - 1] + N[p - W] * x[p - W]
+    if nine:
+        acc += NE[p - W - 1] * x[p - W - 1] + NW[p - W + 1] * x[p - W + 1]
+    return acc
 
 
 @njit(cache=True, inline="always")
-def _down(k, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, X, B, R, T, nine):
-    """Pre-smoothing on level ``k`` from 0 and the restriction of its residual to level ``k + 1``."""
+def _down(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, R, T, nine):
+    """Level ``k`` of the V-cycle on the way down, in one sweep over its rows.
+
+    Row ``y``: a forward Gauss-Seidel sweep from 0; row ``y - 1``: its residual (after a
+    sweep from 0 only the couplings to the east and north remain: ``r = -A_upper x``) and
+    ``T = D^-1 r``; row ``y - 2``: its share of the coarse right-hand side
+    ``P^T r = P0^T (r - omega A T)``.
+    """
     s, h, w = OFF[k], H[k], W[k]
     cs, cw = OFF[k + 1], W[k + 1]
-    X[s:s + h * w] = 0.0
-    _sweep_forward(DINV, E, N, NE, NW, X, B, s, h, w, nine)
-    for p in range(s + w, s + (h - 1) * w):  # r = b - A x, T = D^-1 r
-        R[p] = B[p] - _apply_at(D, E, N, NE, NW, X, p, w, nine)
-        T[p] = R[p] * DINV[p]
+    lo, hi = XLO[OFFY[k]:OFFY[k + 1]], XHI[OFFY[k]:OFFY[k + 1]]
     B[cs:cs + H[k + 1] * cw] = 0.0
-    for y in range(1, h - 1):  # B_coarse = P^T r = P0^T (r - omega A T); 0 off the rows
-        crow = cs + BY[OFFY[k] + y] * cw
-        base = s + y * w
-        for x in range(1, w - 1):
-            p = base + x
-            B[crow + BX[OFFX[k] + x]] += R[p] - omega * _apply_at(D, E, N, NE, NW, T, p, w, nine)
+    for p in range(s + w + lo[1], s + w + hi[1] + 1):
+        X[p] = 0.0
+    for y in range(1, h + 1):
+        if y <= h - 2:
+            base = s + y * w
+            if y + 1 <= h - 2:
+                for p in range(base + w + lo[y + 1], base + w + hi[y + 1] + 1):
+                    X[p] = 0.0
+            left = X[base + lo[y] - 1]
+            for p in range(base + lo[y], base + hi[y] + 1):
+                acc = B[p] - E[p] * X[p + 1] - E[p - 1] * left - N[p] * X[p + w] - N[p - w] * X[p - w]
+                if nine:
+                    acc -= (NE[p] * X[p + w + 1] + NE[p - w - 1] * X[p - w - 1]
+                            + NW[p] * X[p + w - 1] + NW[p - w + 1] * X[p - w + 1])
+                left = acc * DINV[p]
+                X[p] = left
+        r = y - 1
+        if 1 <= r <= h - 2:
+            base = s + r * w
+            for p in range(base + lo[r], base + hi[r] + 1):
+                res = -_upper_at(E, N, NE, NW, X, p, w, nine)
+                R[p] = res
+                T[p] = res * DINV[p]
+        c = y - 2
+        if 1 <= c <= h - 2:
+            base = s + c * w
+            crow = cs + BY[OFFY[k] + c] * cw
+            for x in range(lo[c], hi[c] + 1):
+                p = base + x
+                at = D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, w, nine) + _lower_at(E, N, NE, NW, T, p, w, nine)
+                B[crow + BX[OFFX[k] + x]] += R[p] - omega * at
 
 
 @njit(cache=True, inline="always")
-def _up(k, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, X, B, T, nine):
-    """The coarse correction ``X += P X_coarse`` on level ``k`` and the post-smoothing."""
+def _up(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, T, nine):
+    """Level ``k`` of the V-cycle on the way up, in one sweep over its rows (top to bottom).
+
+    Row ``y - 2``: the coarse correction injected, ``T = P0 x_coarse``; row ``y - 1``:
+    ``x += (I - omega D^-1 A) T``; row ``y``: a backward Gauss-Seidel sweep. Returns
+    ``sum(B x)`` over the level (CG's next ``r . s`` on level 0).
+    """
     s, h, w = OFF[k], H[k], W[k]
     cs, cw = OFF[k + 1], W[k + 1]
-    for y in range(1, h - 1):  # T = P0 x_coarse on the rows
-        crow = cs + BY[OFFY[k] + y] * cw
-        base = s + y * w
-        for x in range(1, w - 1):
-            p = base + x
-            T[p] = X[crow + BX[OFFX[k] + x]] if DINV[p] != 0.0 else 0.0
-    for p in range(s + w, s + (h - 1) * w):  # x += (I - omega D^-1 A) T
-        X[p] += T[p] - omega * DINV[p] * _apply_at(D, E, N, NE, NW, T, p, w, nine)
-    _sweep_backward(DINV, E, N, NE, NW, X, B, s, h, w, nine)
+    lo, hi = XLO[OFFY[k]:OFFY[k + 1]], XHI[OFFY[k]:OFFY[k + 1]]
+    dot = 0.0
+    for y in range(h, 0, -1):  # y = h, h-1: only the injection and the correction run
+        i = y - 2
+        if 1 <= i <= h - 2:
+            base = s + i * w
+            crow = cs + BY[OFFY[k] + i] * cw
+            for x in range(lo[i], hi[i] + 1):
+                p = base + x
+                T[p] = X[crow + BX[OFFX[k] + x]] if DINV[p] != 0.0 else 0.0
+        c = y - 1
+        if 1 <= c <= h - 2:
+            base = s + c * w
+            for p in range(base + lo[c], base + hi[c] + 1):
+                at = D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, w, nine) + _lower_at(E, N, NE, NW, T, p, w, nine)
+                X[p] += T[p] - omega * DINV[p] * at
+        if y <= h - 2:
+            base = s + y * w
+            right = X[base + hi[y] + 1]
+            for p in range(base + hi[y], base + lo[y] - 1, -1):
+                acc = B[p] - E[p] * right - E[p - 1] * X[p - 1] - N[p] * X[p + w] - N[p - w] * X[p - w]
+                if nine:
+                    acc -= (NE[p] * X[p + w + 1] + NE[p - w - 1] * X[p - w - 1]
+                            + NW[p] * X[p + w - 1] + NW[p - w + 1] * X[p - w + 1])
+                right = acc * DINV[p]
+                X[p] = right
+                dot += B[p] * right
+    return dot
 
 
 @njit(cache=True)
-def _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, cpos, cinv, X, B, R, T):
-    """V-cycle on the right-hand side in ``B`` (level 0, 0 off the rows); the result in ``X``."""
+def _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, X, B, R, T):
+    """V-cycle on the right-hand side in ``B`` (level 0, 0 off the rows); the result in ``X``.
+    Returns ``sum(B x)`` on level 0.
+
+    Positions outside the rows' spans are never written: they stay 0 in every work array.
+    """
     for k in range(L - 1):
         if k == 0:  # the floor operator: 5-point
-            _down(k, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, X, B, R, T, False)
+            _down(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, R, T, False)
         else:
-            _down(k, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, X, B, R, T, True)
+            _down(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, R, T, True)
     s = OFF[L - 1]
     m = cpos.size
-    X[s:OFF[L]] = 0.0
+    dot = 0.0
     for i in range(m):  # the coarsest level: dense (cinv is symmetric; row i read contiguously)
         acc = 0.0
         for j in range(m):
             acc += cinv[i, j] * B[s + cpos[j]]
         X[s + cpos[i]] = acc
+        dot += B[s + cpos[i]] * acc
     for k in range(L - 2, -1, -1):
         if k == 0:
-            _up(k, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, X, B, T, False)
+            dot = _up(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, T, False)
         else:
-            _up(k, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, X, B, T, True)
+            _up(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, T, True)
+    return dot
 
 
 @njit(cache=True)
-def vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, cpos, cinv, pos, r):
+def vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, pos, r):
     """One V-cycle applied to the row vector ``r`` (a new float64 array)."""
     X = np.zeros(OFF[L], D.dtype)
     B = np.zeros(OFF[L], D.dtype)
@@ -288,7 +428,7 @@ def vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, cpos,
     T = np.zeros(OFF[L], D.dtype)
     for i in range(pos.size):
         B[pos[i]] = r[i]
-    _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, cpos, cinv, X, B, R, T)
+    _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, X, B, R, T)
     out = np.empty(pos.size)
     for i in range(pos.size):
         out[i] = X[pos[i]]
@@ -296,13 +436,20 @@ def vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, cpos,
 
 
 @njit(cache=True)
-def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, cpos, cinv, pos, D0, E0, N0,
-        b, x, atol, maxiter):
+def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, pos,
+        D0, E0, N0, b, x, atol, maxiter):
     """CG on the level-0 operator ``(D0, E0, N0)`` (float64) preconditioned by the V-cycle (in
     the precision of ``D``), in place on the row vector ``x``, to ``max|b - A x| <= atol``.
-    Returns the iterations (``maxiter`` if not reached, -1 if the residual is not finite)."""
+    Returns the iterations (``maxiter`` if not reached, -1 if the residual is not finite).
+
+    Two sweeps per iteration besides the V-cycle: ``p = s + beta p`` fused with ``q = A p``
+    (one row behind) and ``p . q``; then ``x += alpha p``, ``r -= alpha q`` and ``max|r|``.
+    ``r . s`` comes from the V-cycle's last sweep.
+    """
     n0 = OFF[1]
     w = W[0]
+    h = H[0]
+    lo, hi = XLO[:h], XHI[:h]
     X = np.zeros(OFF[L], D.dtype)
     B = np.zeros(OFF[L], D.dtype)
     R = np.zeros(OFF[L], D.dtype)
@@ -316,50 +463,56 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, cpos, ci
         rg[pos[i]] = b[i]
     rmax = 0.0
     finite = True
-    for p in range(w, n0 - w):
-        rg[p] -= _apply_at(D0, E0, N0, E0, N0, xg, p, w, False)
-        rmax = max(rmax, abs(rg[p]))
-        finite &= rg[p] == rg[p]
+    for y in range(1, h - 1):
+        for p in range(y * w + lo[y], y * w + hi[y] + 1):
+            r = rg[p] - (D0[p] * xg[p] + _upper_at(E0, N0, E0, N0, xg, p, w, False)
+                         + _lower_at(E0, N0, E0, N0, xg, p, w, False))
+            rg[p] = r
+            B[p] = r
+            rmax = max(rmax, abs(r))
+            finite &= r == r
     its = -1
     if finite and rmax < np.inf:
         its = 0
         if rmax > atol:
-            B[:n0] = rg
-            _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, cpos, cinv, X, B, R, T)
-            rs = 0.0
-            for p in range(n0):
-                pg[p] = X[p]
-                rs += rg[p] * X[p]
+            rs = _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv,
+                         X, B, R, T)
+            beta = 0.0
             its = maxiter
             for it in range(1, maxiter + 1):
                 pq = 0.0
-                for p in range(w, n0 - w):
-                    q = _apply_at(D0, E0, N0, E0, N0, pg, p, w, False)
-                    qg[p] = q
-                    pq += pg[p] * q
+                for y in range(1, h):  # p on row y, q = A p on row y - 1
+                    if y <= h - 2:
+                        for p in range(y * w + lo[y], y * w + hi[y] + 1):
+                            pg[p] = X[p] + beta * pg[p]
+                    c = y - 1
+                    if c >= 1:
+                        for p in range(c * w + lo[c], c * w + hi[c] + 1):
+                            q = (D0[p] * pg[p] + _upper_at(E0, N0, E0, N0, pg, p, w, False)
+                                 + _lower_at(E0, N0, E0, N0, pg, p, w, False))
+                            qg[p] = q
+                            pq += pg[p] * q
                 alpha = rs / pq
                 rmax = 0.0
                 finite = alpha == alpha
-                for p in range(w, n0 - w):
-                    xg[p] += alpha * pg[p]
-                    rg[p] -= alpha * qg[p]
-                    rmax = max(rmax, abs(rg[p]))
-                    finite &= rg[p] == rg[p]
+                for y in range(1, h - 1):
+                    for p in range(y * w + lo[y], y * w + hi[y] + 1):
+                        xg[p] += alpha * pg[p]
+                        r = rg[p] - alpha * qg[p]
+                        rg[p] = r
+                        B[p] = r
+                        rmax = max(rmax, abs(r))
+                        finite &= r == r
                 if not finite or rmax == np.inf:
                     its = -1
                     break
                 if rmax <= atol:
                     its = it
                     break
-                B[:n0] = rg
-                _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, omega, D, DINV, E, N, NE, NW, cpos, cinv, X, B, R, T)
-                rs_new = 0.0
-                for p in range(n0):
-                    rs_new += rg[p] * X[p]
+                rs_new = _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos,
+                                 cinv, X, B, R, T)
                 beta = rs_new / rs
                 rs = rs_new
-                for p in range(n0):
-                    pg[p] = X[p] + beta * pg[p]
     for i in range(pos.size):
         x[i] = xg[pos[i]]
     return its

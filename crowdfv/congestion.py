@@ -69,6 +69,8 @@ __all__ = [
     "auto_inner",
     "pcg",
     "GeometricSA",
+    "GridStencil",
+    "PrincipalSubmatrix",
     "kkt_residual",
 ]
 
@@ -90,6 +92,32 @@ class LCPProblem:
     adjacency: sp.csr_matrix | None = None
     #: grid position ``(j, i)`` of each row, for inner solvers that coarsen geometrically
     coords: tuple | None = None
+    #: ``M`` as a 5-point stencil on the grid (:class:`GridStencil`), for inner solvers that
+    #: read the operator of a set of rows off the stencil instead of a sparse matrix
+    grid: "GridStencil | None" = None
+
+
+@dataclass(frozen=True, eq=False)
+class GridStencil:
+    """A symmetric 5-point operator on a padded grid frame of width ``width``, and the rows of a problem on it.
+
+    ``D[p]`` is the diagonal at padded position ``p``, ``E[p]`` the coupling to
+    ``p + 1`` (east), ``N[p]`` to ``p + width`` (north); ``pos``, ``jj``, ``ii``:
+    the padded position and grid position of each row. The operator of a set of
+    rows is the principal submatrix (couplings to rows outside dropped).
+    """
+
+    D: np.ndarray
+    E: np.ndarray
+    N: np.ndarray
+    width: int
+    pos: np.ndarray
+    jj: np.ndarray
+    ii: np.ndarray
+
+    def rows(self, rows) -> "GridStencil":
+        """The same stencil for the problem on ``rows`` (of this one)."""
+        return dataclasses.replace(self, pos=self.pos[rows], jj=self.jj[rows], ii=self.ii[rows])
 
 
 @dataclass(frozen=True)
@@ -229,6 +257,17 @@ class CongestionOperator:
         return np.divmod(self.cells, self.shape[1])
 
     @cached_property
+    def stencil(self) -> GridStencil:
+        """``L`` as a 5-point stencil on the padded grid (computed once)."""
+        from . import _multigrid as mg
+
+        jj, ii = (np.asarray(a, dtype=np.int64) for a in self.coords)
+        H, W, oy, ox, pos, D, E, N, ok = mg.fine_level(self.L.indptr, self.L.indices, self.L.data, jj, ii)
+        if not ok:  # (cannot happen: L couples face neighbours only, symmetrically)
+            raise RuntimeError("the congestion operator is not a symmetric 5-point stencil")
+        return GridStencil(D=D, E=E, N=N, width=int(W), pos=pos, jj=jj, ii=ii)
+
+    @cached_property
     def degree(self):
         """Number of neighbour rows of each row (off-diagonal entries of ``L``)."""
         return np.diff(self.L.indptr) - 1
@@ -269,7 +308,7 @@ class CongestionOperator:
         boundary = (np.diff(M.indptr) - 1) < self.degree[rows]
         jj, ii = self.coords
         return WorkingSet(rows=rows, M=M.tocsr(), boundary=boundary, closed=closed, red=self.red[rows],
-                          exit_faces=self.exit_faces[rows], coords=(jj[rows], ii[rows]))
+                          exit_faces=self.exit_faces[rows], coords=(jj[rows], ii[rows]), operator=self)
 
     def upper(self, *, rho_max, dt, h):
         """The bound of each row in density units: rho_max on the floor, the door's budget on capped exits."""
@@ -302,10 +341,17 @@ class WorkingSet:
     red: np.ndarray
     exit_faces: np.ndarray
     coords: tuple
+    #: the floor's operator these rows come from (its :attr:`~CongestionOperator.stencil`)
+    operator: "CongestionOperator | None" = None
 
     @property
     def n(self):
         return self.rows.size
+
+    @property
+    def grid(self) -> GridStencil | None:
+        """``M`` as a stencil on the grid (``None`` without the floor's operator)."""
+        return None if self.operator is None else self.operator.stencil.rows(self.rows)
 
     @cached_property
     def adjacency(self):
@@ -321,7 +367,7 @@ class WorkingSet:
         """The LCP of a step on these rows (``upper``: a bound per row of the set, or a number)."""
         bound = rho_max if upper is None else upper
         return LCPProblem(M=self.M, c=bound - rho_star_rows, closed=self.closed, tol=tol * rho_max,
-                          red=self.red, adjacency=self.adjacency, coords=self.coords)
+                          red=self.red, adjacency=self.adjacency, coords=self.coords, grid=self.grid)
 
 
 # ---------------------------------------------------------------------------
@@ -396,10 +442,13 @@ def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
         return np.zeros(0), 0
     cached = None if context is None or rows is None else context.get("amg")
     coords = None if context is None or rows is None else context.get("coords")
+    grid = None if context is None or rows is None else context.get("grid")
     if cached is not None and np.array_equal(cached[0], rows):
         precondition = cached[1]
     else:
-        if coords is not None:
+        if grid is not None:
+            precondition = GeometricSA.from_stencil(grid, rows)
+        elif coords is not None:
             precondition = GeometricSA(M, coords[0][rows], coords[1][rows])
         else:
             precondition = _amg_hierarchy(M).aspreconditioner(cycle="V")
@@ -452,22 +501,39 @@ class GeometricSA:
     def __init__(self, M, jj, ii, *, max_coarse=300):
         from . import _multigrid as mg
 
-        A = sp.csr_matrix(M)
+        A = M.tocsr()
         A.sum_duplicates()
         jj, ii = np.asarray(jj, dtype=np.int64), np.asarray(ii, dtype=np.int64)
-        H, W, oy, ox, self._pos, D, E, N, ok = mg.fine_level(A.indptr, A.indices, A.data, jj, ii)
-        if not ok:
+        *fine, ok = mg.fine_level(A.indptr, A.indices, A.data, jj, ii)
+        if not ok or not np.all(fine[5][fine[4]] > 0):
             raise ValueError("GeometricSA: the operator must be a symmetric 5-point stencil on the grid "
                              "positions (jj, ii) of its rows, with a positive diagonal")
+        self._build(*fine, max_coarse=max_coarse)
+
+    @classmethod
+    def from_stencil(cls, grid: "GridStencil", rows, *, max_coarse=300) -> "GeometricSA":
+        """The hierarchy of ``grid``'s operator restricted to ``rows`` (Dirichlet around them),
+        read off the stencil: no sparse matrix is built."""
+        from . import _multigrid as mg
+
+        self = cls.__new__(cls)
+        self._build(*mg.principal_level(grid.D, grid.E, grid.N, grid.width, grid.pos[rows], grid.jj[rows],
+                                        grid.ii[rows]), max_coarse=max_coarse)
+        return self
+
+    def _build(self, H, W, oy, ox, pos, D, E, N, *, max_coarse):
+        from . import _multigrid as mg
+
+        self._pos = pos
         levels = [(H, W, D, E, N, np.zeros_like(D), np.zeros_like(D))]
         tables = []
-        sizes = [jj.size]
+        sizes = [pos.size]
         while sizes[-1] > max_coarse:
             H, W, D, E, N, NE, NW = levels[-1]
             cH, cW, oy, ox, by, bx = mg.block_tables(H, W, oy, ox, AGGREGATE)
             dinv = np.divide(1.0, D, out=np.zeros_like(D), where=D > 0)
-            *coarse, rows, ok = mg.coarsen(D, dinv, E, N, NE, NW, H, W, by, bx, cH, cW, SA_OMEGA)
-            if not ok or rows >= sizes[-1]:
+            *coarse, rows = mg.coarsen(D, dinv, E, N, NE, NW, H, W, by, bx, cH, cW, SA_OMEGA)
+            if rows >= sizes[-1]:
                 break
             tables.append((by, bx))
             levels.append((cH, cW, *coarse))
@@ -477,7 +543,9 @@ class GeometricSA:
         offsets = lambda v: np.concatenate([[0], np.cumsum(v)]).astype(np.int64)  # noqa: E731
         BY = np.concatenate([t[0] for t in tables] + [np.zeros(1, np.int64)])
         BX = np.concatenate([t[1] for t in tables] + [np.zeros(1, np.int64)])
-        self._geometry = (len(levels), offsets(H * W), H, W, offsets(H), offsets(W), BY, BX, SA_OMEGA)
+        spans = [mg.extents(lev[2], lev[0], lev[1]) for lev in levels]
+        XLO, XHI = (np.concatenate([sp_[i] for sp_ in spans]) for i in range(2))
+        self._geometry = (len(levels), offsets(H * W), H, W, offsets(H), offsets(W), BY, BX, XLO, XHI, SA_OMEGA)
         D, E, N, NE, NW = (np.concatenate([lev[i] for lev in levels]) for i in range(2, 7))
         DINV = np.divide(1.0, D, out=np.zeros_like(D), where=D > 0)
         cpos, dense = mg.coarsest(*levels[-1][2:], levels[-1][0], levels[-1][1])
@@ -485,8 +553,7 @@ class GeometricSA:
         self._operator = tuple(levels[0][2:5])  # (D, E, N) of M, float64: CG's operator
         self._arrays = tuple(a.astype(CYCLE_DTYPE) for a in (D, DINV, E, N, NE, NW)) + (
             cpos, cinv.astype(CYCLE_DTYPE))
-        self._nnz = [int(np.count_nonzero(lev[2]) + 2 * sum(np.count_nonzero(lev[i]) for i in range(3, 7)))
-                     for lev in levels]
+        self._levels = levels
 
     def __call__(self, r):
         """One V-cycle applied to the residual ``r``."""
@@ -511,7 +578,10 @@ class GeometricSA:
 
     @property
     def operator_complexity(self):
-        return sum(self._nnz) / max(self._nnz[0], 1)
+        """Stored couplings of all levels over those of the finest."""
+        nnz = [np.count_nonzero(lev[2]) + 2 * sum(np.count_nonzero(lev[i]) for i in range(3, 7))
+               for lev in self._levels]
+        return float(sum(nnz) / max(nnz[0], 1))
 
 
 def _dense_inverse(A):
@@ -553,6 +623,30 @@ def _pin_closed(active, c, closed):
     return active
 
 
+class PrincipalSubmatrix:
+    """``M[idx][:, idx]``, extracted on first use (an inner solver that reads the operator off
+    :attr:`LCPProblem.grid` never pays for it); otherwise it behaves as the CSR matrix."""
+
+    def __init__(self, M, idx):
+        self._M, self._idx = M, idx
+        self.shape = (idx.size, idx.size)
+
+    @cached_property
+    def csr(self) -> sp.csr_matrix:
+        return self._M[self._idx][:, self._idx].tocsr()
+
+    def tocsr(self):
+        return self.csr
+
+    def __matmul__(self, x):
+        return self.csr @ x
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self.csr, name)
+
+
 def _solve_on(M, c, active, inner, z_guess, atol, context):
     z = np.zeros(c.size)
     idx = np.flatnonzero(active)
@@ -562,7 +656,7 @@ def _solve_on(M, c, active, inner, z_guess, atol, context):
         if cached is not None and np.array_equal(cached[0], idx):
             sub = cached[1]  # the tight solve after a loose one on the same set
         else:
-            sub = M[idx][:, idx]
+            sub = PrincipalSubmatrix(M, idx)
             context["sub"] = (idx, sub)
         x0 = None if z_guess is None else z_guess[idx]
         z[idx], its = inner(sub, -c[idx], x0, rows=idx, atol=atol, context=context)
@@ -643,6 +737,8 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
     history = []
     seen = set()
     context = {} if problem.coords is None else {"coords": problem.coords}
+    if problem.grid is not None:
+        context["grid"] = problem.grid
     loose = inner_rtol > 0
     converged = False
     it = 0

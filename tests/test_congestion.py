@@ -198,22 +198,26 @@ def test_pcg_stops_on_the_max_norm_and_reports_iterations():
     assert its2 == 0 and np.array_equal(x2, x)
 
 
-def test_geometric_and_ruge_stuben_hierarchies_give_the_same_projection(monkeypatch):
+def test_stencil_csr_and_ruge_stuben_hierarchies_give_the_same_projection(monkeypatch):
     import dataclasses
 
     op, rs, prob = _over_full(11, 80, holes=0.03, spread=0.35)
     used = []
-    for name in ("GeometricSA", "_amg_hierarchy"):
-        real = getattr(cg, name)
-        monkeypatch.setattr(cg, name, lambda *a, _r=real, _n=name, **k: used.append(_n) or _r(*a, **k))
-    geo = cg.active_set(prob, inner=cg.amg_inner)
-    assert set(used) == {"GeometricSA"}
-    used.clear()
-    rs_ = cg.active_set(dataclasses.replace(prob, coords=None), inner=cg.amg_inner)
-    assert set(used) == {"_amg_hierarchy"}
-    for res in (geo, rs_):
-        _check_projection(op, rs, res, 1.0)
-    np.testing.assert_allclose(geo.z, rs_.z, atol=1e-9)
+    real_rs, real_grid, real_init = cg._amg_hierarchy, cg.GeometricSA.from_stencil.__func__, cg.GeometricSA.__init__
+    monkeypatch.setattr(cg, "_amg_hierarchy", lambda M: used.append("rs") or real_rs(M))
+    monkeypatch.setattr(cg.GeometricSA, "from_stencil",
+                        classmethod(lambda cls, *a, **k: used.append("stencil") or real_grid(cls, *a, **k)))
+    monkeypatch.setattr(cg.GeometricSA, "__init__",
+                        lambda self, *a, **k: used.append("csr") or real_init(self, *a, **k))
+    results = {}
+    for kind, problem in (("stencil", prob), ("csr", dataclasses.replace(prob, grid=None)),
+                          ("rs", dataclasses.replace(prob, grid=None, coords=None))):
+        used.clear()
+        results[kind] = cg.active_set(problem, inner=cg.amg_inner)
+        assert set(used) == {kind}
+        _check_projection(op, rs, results[kind], 1.0)
+    for kind in ("csr", "rs"):
+        np.testing.assert_allclose(results[kind].z, results["stencil"].z, atol=1e-9)
 
 
 @pytest.mark.parametrize("omega", [1.0, cg.SA_OMEGA])
