@@ -17,6 +17,7 @@ import numpy as np
 from . import congestion as cg
 from .scene import load_scene
 from .simulation import Simulation, single_threaded_blas
+from .transport import upwind
 
 __all__ = ["bench_step", "hall_scene", "congested_state"]
 
@@ -177,10 +178,7 @@ def perf_one(n, *, coarse=None, packed_fraction=0.12, steps=5, scheme="upwind"):
         src = congested_state(Simulation(base), packed_fraction=packed_fraction)
         sim = Simulation(hall_scene(n).replace(run__scheme=scheme))
         free = _median_ms(lambda: yardstick_upwind(sim.rho, sim.ux, sim.uy, sim.dt_stable, sim.grid.h), steps)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            sim.step()  # nothing packed yet: the crowd starts below rho_max
-        empty_step = 1e3 * (time.perf_counter() - t0) / steps
+        empty_step = _median_ms(sim.step, steps)  # nothing packed yet: the crowd starts below rho_max
         k = n // coarse
         if k * coarse != n:
             raise ValueError(f"n = {n} must be a multiple of {coarse}")
@@ -200,6 +198,14 @@ def perf_one(n, *, coarse=None, packed_fraction=0.12, steps=5, scheme="upwind"):
             rows["step"].append(total)
             rows["its"].append(info.lcp.iterations if info.lcp else 0)
             rows["inner"].append(info.lcp.inner_iterations if info.lcp else 0)
+        # the transport kernel alone against upwind on the same arrays, interleaved (the
+        # in-step transport times above are a few ms at 250^2: too noisy for their ratio)
+        kernel, plain = [], []
+        for _ in range(max(steps, 10)):
+            for ts, f in ((kernel, sim.transport), (plain, upwind)):
+                t0 = time.perf_counter()
+                f(sim.rho, sim.ux, sim.uy, sim.dt_stable, sim.grid.h, open_x=sim.open_x, open_y=sim.open_y)
+                ts.append(time.perf_counter() - t0)
         fronts = _median_ms(sim.fronts, 2)
         fields = FieldsNPZ("unused.npz")
         output = _median_ms(lambda: (fields.output(sim, sim.row()), None), 2)
@@ -211,6 +217,7 @@ def perf_one(n, *, coarse=None, packed_fraction=0.12, steps=5, scheme="upwind"):
         "transport_ms": med["transport"], "projection_ms": med["projection"],
         "active_set_its": float(np.mean(rows["its"])), "inner_its": float(np.mean(rows["inner"])),
         "fronts_ms": fronts, "output_ms": output,
+        "kernel_ms": 1e3 * float(np.median(kernel)), "upwind_kernel_ms": 1e3 * float(np.median(plain)),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
 
@@ -246,6 +253,8 @@ def bench_perf(*, sizes=(250, 500, 1000, 2000), steps=5, out=print):
     for n in sorted({r["n"] for r in rows}):
         pair = {r["scheme"]: r for r in rows if r["n"] == n}
         if len(pair) == 2:
+            m = pair["muscl"]
             out(f"n = {n}: muscl transport / upwind transport = "
-                f"{pair['muscl']['transport_ms'] / pair['upwind']['transport_ms']:.2f}")
+                f"{m['transport_ms'] / pair['upwind']['transport_ms']:.2f} in the steps, "
+                f"{m['kernel_ms'] / m['upwind_kernel_ms']:.2f} kernel against kernel on the same arrays")
     return rows

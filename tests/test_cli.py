@@ -170,6 +170,7 @@ def test_bench_perf_command_at_a_small_size(capsys):
 
     rows = bench_perf(sizes=(64,), steps=2, out=print)
     out = capsys.readouterr().out
-    assert "yard ms" in out and "muscl transport / upwind transport" in out
+    assert "yard ms" in out and "muscl transport / upwind transport" in out and "kernel against kernel" in out
     for r in rows:
         assert r["packed_percent"] > 5 and r["active_set_its"] >= 1 and r["peak_rss_mb"] > 0
+        assert r["kernel_ms"] > 0 and r["upwind_kernel_ms"] > 0
