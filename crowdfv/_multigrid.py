@@ -109,6 +109,30 @@ def principal_level(DG, EG, NG, WG, gpos, jj, ii):
 
 
 @njit(cache=True)
+def principal_level_in(DG, EG, NG, gpos, jj, ii, H, W, oy, ox):
+    """:func:`principal_level` on a given frame ``(H, W, oy, ox)`` (which must hold the rows
+    with a ring of ghosts): ``(pos, D, E, N)``."""
+    n = jj.size
+    pos = np.empty(n, np.int64)
+    row = np.zeros(H * W, np.bool_)
+    D = np.zeros(H * W)
+    E = np.zeros(H * W)
+    N = np.zeros(H * W)
+    for r in range(n):
+        p = (jj[r] - oy + 1) * W + ii[r] - ox + 1
+        pos[r] = p
+        row[p] = True
+        D[p] = DG[gpos[r]]
+    for r in range(n):
+        p = pos[r]
+        if row[p + 1]:
+            E[p] = EG[gpos[r]]
+        if row[p + W]:
+            N[p] = NG[gpos[r]]
+    return pos, D, E, N
+
+
+@njit(cache=True)
 def block_tables(H, W, oy, ox, block):
     """Coarse geometry of a level: ``(cH, cW, coy, cox, by, bx)`` with ``by[y]``/``bx[x]``
     the padded coarse row/column of padded fine row ``y``/column ``x`` (ghosts: 0)."""
@@ -166,95 +190,276 @@ def _tables():
     return comb, pairs_n, pairs_t, pairs_u
 
 
+@njit(cache=True, inline="always")
+def _stencil_row(D, E, N, NE, NW, p, W, a):
+    """The 3 x 3 stencil of position ``p`` into ``a`` (slot ``3 (dy + 1) + dx + 1``)."""
+    a[4] = D[p]
+    a[5] = E[p]
+    a[3] = E[p - 1]
+    a[7] = N[p]
+    a[1] = N[p - W]
+    a[8] = NE[p]
+    a[0] = NE[p - W - 1]
+    a[6] = NW[p]
+    a[2] = NW[p - W + 1]
+
+
+@njit(cache=True, inline="always")
+def _prolongation_row(D, DINV, E, N, NE, NW, p, y, x, W, by, bx, omega, a, w, pn, ps, pw):
+    """Row ``p`` of ``P = (I - omega D^-1 A) P0``: its nonzeros (at most 4: the blocks around a
+    corner) as slots of the 3 x 3 blocks around its own block."""
+    if DINV[p] == 0.0:
+        pn[p] = 0
+        return
+    _stencil_row(D, E, N, NE, NW, p, W, a)
+    w[:] = 0.0
+    w[4] = 1.0
+    sc = omega * DINV[p]
+    for q in range(9):
+        if a[q] != 0.0:
+            w[(by[y + q // 3 - 1] - by[y] + 1) * 3 + bx[x + q % 3 - 1] - bx[x] + 1] -= sc * a[q]
+    k = 0
+    for q in range(9):
+        if w[q] != 0.0:
+            ps[p, k] = q
+            pw[p, k] = w[q]
+            k += 1
+    pn[p] = k
+
+
+@njit(cache=True, inline="always")
+def _galerkin_row(D, E, N, NE, NW, p, y, x, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, a, ap,
+                  sign, full):
+    """Add ``sign`` times row ``p``'s share ``P[p]^T (A P)[p]`` to the upper half of the coarse stencil."""
+    _stencil_row(D, E, N, NE, NW, p, W, a)
+    _galerkin_share(a, p, y, x, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, ap, sign, full)
+
+
+@njit(cache=True, inline="always")
+def _galerkin_share(a, p, y, x, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, ap, sign, full):
+    """:func:`_galerkin_row` with row ``p``'s stencil given in ``a``."""
+    ap[:] = 0.0
+    for q in range(9):
+        aq = a[q]
+        if aq != 0.0:
+            j = p + (q // 3 - 1) * W + q % 3 - 1
+            jb = (by[y + q // 3 - 1] - by[y] + 1) * 3 + bx[x + q % 3 - 1] - bx[x] + 1
+            for t in range(pn[j]):
+                ap[comb[jb, ps[j, t]]] += aq * pw[j, t]
+    base = by[y] * cW + bx[x]
+    for s in range(pn[p]):
+        os = ps[p, s]
+        ci = base + (os // 3 - 1) * cW + os % 3 - 1
+        f = sign * pw[p, s]
+        for m in range(pairs_n[os]):
+            full[pairs_u[os, m], ci] += f * ap[pairs_t[os, m]]
+
+
 @njit(cache=True)
 def coarsen(D, DINV, E, N, NE, NW, H, W, by, bx, cH, cW, omega):
     """The Galerkin coarse operator ``P^T A P`` of smoothed aggregation on the blocks of
-    ``by``/``bx``: ``(cD, cE, cN, cNE, cNW, rows)``, ``rows`` the coarse rows (blocks
-    holding a row).
+    ``by``/``bx``.
 
-    Two passes over the rows: the prolongation's nonzeros of each (at most 4: the blocks
-    around a corner), as slots of the 3 x 3 blocks around its own; then per row ``p`` the
-    row of ``A P`` (9 block slots: a fine cell two cells away from ``p`` lies in a block next
-    to ``p``'s, for 3 x 3 blocks) and its products with ``P``'s row into the upper half of the
-    coarse stencil (the lower half is the other block's row).
+    Returns ``(full, rows, pn, ps, pw)``: ``full[0:5]`` the coarse centre, east, north,
+    north-east and north-west couplings, ``rows`` the coarse rows (blocks holding a row),
+    and the prolongation (:func:`_prolongation_row`; :func:`update_coarse` starts from it).
+    Two passes over the rows: the prolongation, then per row ``p`` the row of ``A P`` (9 block
+    slots: a fine cell two cells away from ``p`` lies in a block next to ``p``'s, for 3 x 3
+    blocks) times ``P``'s row, into the upper half (the lower half is the other block's row).
     """
-    HW = H * W
     comb, pairs_n, pairs_t, pairs_u = _tables()
-    pn = np.zeros(HW, np.int64)
-    ps = np.empty((HW, 4), np.int64)
-    pw = np.empty((HW, 4))
+    pn = np.zeros(H * W, np.int8)
+    ps = np.empty((H * W, 4), np.int8)
+    pw = np.empty((H * W, 4))
     a = np.zeros(9)
     w = np.zeros(9)
-    rowb = np.zeros(3, np.int64)
-    offs = np.array([-W - 1, -W, -W + 1, -1, 0, 1, W - 1, W, W + 1])
-    coff = np.array([-cW - 1, -cW, -cW + 1, -1, 0, 1, cW - 1, cW, cW + 1])
-    for y in range(1, H - 1):
-        for d in range(3):
-            rowb[d] = by[y + d - 1] - by[y] + 1
-        for x in range(1, W - 1):
-            p = y * W + x
-            if DINV[p] == 0.0:
-                continue
-            a[4] = D[p]
-            a[5] = E[p]
-            a[3] = E[p - 1]
-            a[7] = N[p]
-            a[1] = N[p - W]
-            a[8] = NE[p]
-            a[0] = NE[p - W - 1]
-            a[6] = NW[p]
-            a[2] = NW[p - W + 1]
-            w[:] = 0.0
-            w[4] = 1.0
-            sc = omega * DINV[p]
-            for q in range(9):
-                if a[q] != 0.0:
-                    w[rowb[q // 3] * 3 + bx[x + q % 3 - 1] - bx[x] + 1] -= sc * a[q]
-            k = 0
-            for q in range(9):
-                if w[q] != 0.0:
-                    ps[p, k] = q
-                    pw[p, k] = w[q]
-                    k += 1
-            pn[p] = k
-    full = np.zeros((5, cH * cW))
     ap = np.zeros(9)
     for y in range(1, H - 1):
-        for d in range(3):
-            rowb[d] = by[y + d - 1] - by[y] + 1
+        for x in range(1, W - 1):
+            _prolongation_row(D, DINV, E, N, NE, NW, y * W + x, y, x, W, by, bx, omega, a, w, pn, ps, pw)
+    full = np.zeros((5, cH * cW))
+    for y in range(1, H - 1):
         for x in range(1, W - 1):
             p = y * W + x
-            if DINV[p] == 0.0:
-                continue
-            a[4] = D[p]
-            a[5] = E[p]
-            a[3] = E[p - 1]
-            a[7] = N[p]
-            a[1] = N[p - W]
-            a[8] = NE[p]
-            a[0] = NE[p - W - 1]
-            a[6] = NW[p]
-            a[2] = NW[p - W + 1]
-            ap[:] = 0.0
-            for q in range(9):
-                aq = a[q]
-                if aq != 0.0:
-                    j = p + offs[q]
-                    jb = rowb[q // 3] * 3 + bx[x + q % 3 - 1] - bx[x] + 1
-                    for t in range(pn[j]):
-                        ap[comb[jb, ps[j, t]]] += aq * pw[j, t]
-            base = by[y] * cW + bx[x]
-            for s in range(pn[p]):
-                os = ps[p, s]
-                ci = base + coff[os]
-                f = pw[p, s]
-                for m in range(pairs_n[os]):
-                    full[pairs_u[os, m], ci] += f * ap[pairs_t[os, m]]
+            if DINV[p] != 0.0:
+                _galerkin_row(D, E, N, NE, NW, p, y, x, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u,
+                              a, ap, 1.0, full)
     rows = 0
     for c in range(cH * cW):
         if full[0, c] > 0.0:
             rows += 1
-    return full[0].copy(), full[1].copy(), full[2].copy(), full[3].copy(), full[4].copy(), rows
+    return full, rows, pn, ps, pw
+
+
+@njit(cache=True, inline="always")
+def _global(p, W, oy, ox, WG, goy, gox):
+    """The position in the floor's frame (width ``WG``, origin ``goy, gox``) of frame position ``p``."""
+    return (p // W + oy - goy) * WG + p % W + ox - gox
+
+
+@njit(cache=True, inline="always")
+def _masked_row(mask, DG, EG, NG, WG, g, p, W, a):
+    """The stencil of frame position ``p`` of the floor operator restricted to ``mask``."""
+    a[:] = 0.0
+    if mask[p]:
+        a[4] = DG[g]
+        if mask[p + 1]:
+            a[5] = EG[g]
+        if mask[p - 1]:
+            a[3] = EG[g - 1]
+        if mask[p + W]:
+            a[7] = NG[g]
+        if mask[p - W]:
+            a[1] = NG[g - WG]
+
+
+@njit(cache=True)
+def masked_level(mask, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N):
+    """Level 0 (``D, DINV, E, N``, written in place) of the floor operator restricted to the
+    rows of ``mask`` (a frame ``H x W`` at ``oy, ox`` inside the floor's frame)."""
+    a = np.zeros(9)
+    for p in range(H * W):
+        D[p] = E[p] = N[p] = DINV[p] = 0.0
+    for y in range(1, H - 1):
+        for x in range(1, W - 1):
+            p = y * W + x
+            if mask[p]:
+                _masked_row(mask, DG, EG, NG, WG, _global(p, W, oy, ox, WG, goy, gox), p, W, a)
+                D[p] = a[4]
+                E[p] = a[5]
+                N[p] = a[7]
+                DINV[p] = 1.0 / a[4] if a[4] > 0.0 else 0.0
+
+
+@njit(cache=True)
+def count_changes(old, new, H, W):
+    """Rows whose stencil differs between the masks ``old`` and ``new`` (a row next to a row that
+    came or went)."""
+    n = 0
+    for y in range(1, H - 1):
+        for x in range(1, W - 1):
+            p = y * W + x
+            if (old[p] != new[p] or old[p + 1] != new[p + 1] or old[p - 1] != new[p - 1]
+                    or old[p + W] != new[p + W] or old[p - W] != new[p - W]):
+                n += 1
+    return n
+
+
+@njit(cache=True)
+def update_level(old, new, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N, by, bx, cH, cW, omega,
+                 full, pn, ps, pw, limit):
+    """Move level 0 (``D, DINV, E, N``) and the level-1 Galerkin product (``full``, with the
+    prolongation ``pn, ps, pw``) from the rows of mask ``old`` to those of ``new``, in place.
+
+    Only rows whose stencil changed get a new prolongation row, only rows next to them a new
+    share of ``full`` (the old share out, read off ``old``; the new one in), and a block left
+    without rows is set to exactly 0 with every coupling to it. Returns the coarse rows, or
+    -1 (and changes nothing) if more than ``limit`` rows changed.
+    """
+    comb, pairs_n, pairs_t, pairs_u = _tables()
+    HW = H * W
+    changed = np.zeros(HW, np.bool_)
+    todo = np.zeros(HW, np.bool_)
+    count = 0
+    for y in range(1, H - 1):
+        for x in range(1, W - 1):
+            p = y * W + x
+            if (old[p] != new[p] or old[p + 1] != new[p + 1] or old[p - 1] != new[p - 1]
+                    or old[p + W] != new[p + W] or old[p - W] != new[p - W]):
+                changed[p] = True
+                count += 1
+    if count > limit:
+        return -1
+    clist = np.empty(count, np.int64)
+    k = 0
+    for p in range(HW):
+        if changed[p]:
+            clist[k] = p
+            k += 1
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    todo[p + dy * W + dx] = True
+    tlist = np.empty(9 * count, np.int64)
+    nt = 0
+    for p in range(HW):  # (in frame order, like a full pass)
+        if todo[p] and p // W >= 1 and p // W <= H - 2 and p % W >= 1 and p % W <= W - 2:
+            tlist[nt] = p
+            nt += 1
+    a = np.zeros(9)
+    w = np.zeros(9)
+    ap = np.zeros(9)
+    for t in range(nt):
+        p = tlist[t]
+        if old[p]:
+            _masked_row(old, DG, EG, NG, WG, _global(p, W, oy, ox, WG, goy, gox), p, W, a)
+            _galerkin_share(a, p, p // W, p % W, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, ap,
+                            -1.0, full)
+    for t in range(count):
+        p = clist[t]
+        _masked_row(new, DG, EG, NG, WG, _global(p, W, oy, ox, WG, goy, gox), p, W, a)
+        D[p] = a[4]
+        E[p] = a[5]
+        N[p] = a[7]
+        DINV[p] = 1.0 / a[4] if a[4] > 0.0 else 0.0
+    for t in range(count):
+        p = clist[t]
+        _prolongation_row5(D, DINV, E, N, p, p // W, p % W, W, by, bx, omega, a, w, pn, ps, pw)
+    for t in range(nt):
+        p = tlist[t]
+        if new[p]:
+            _masked_row(new, DG, EG, NG, WG, _global(p, W, oy, ox, WG, goy, gox), p, W, a)
+            _galerkin_share(a, p, p // W, p % W, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, ap,
+                            1.0, full)
+    # a block that lost its last row: exactly 0, with every coupling to it
+    for t in range(count):
+        p = clist[t]
+        if old[p] and not new[p]:
+            y0, x0 = p // W, p % W
+            cy, cx = by[y0], bx[x0]
+            filled = False
+            for y in range(max(y0 - 2, 1), min(y0 + 3, H - 1)):
+                for x in range(max(x0 - 2, 1), min(x0 + 3, W - 1)):
+                    if by[y] == cy and bx[x] == cx and new[y * W + x]:
+                        filled = True
+            if not filled:
+                c = cy * cW + cx
+                full[0, c] = full[1, c] = full[2, c] = full[3, c] = full[4, c] = 0.0
+                full[1, c - 1] = 0.0
+                full[2, c - cW] = 0.0
+                full[3, c - cW - 1] = 0.0
+                full[4, c - cW + 1] = 0.0
+    rows = 0
+    for c in range(cW, cH * cW - cW):
+        if full[0, c] > 0.0:
+            rows += 1
+    return rows
+
+
+@njit(cache=True, inline="always")
+def _prolongation_row5(D, DINV, E, N, p, y, x, W, by, bx, omega, a, w, pn, ps, pw):
+    """:func:`_prolongation_row` of a 5-point level."""
+    if DINV[p] == 0.0:
+        pn[p] = 0
+        return
+    a[:] = 0.0
+    a[4] = D[p]
+    a[5] = E[p]
+    a[3] = E[p - 1]
+    a[7] = N[p]
+    a[1] = N[p - W]
+    w[:] = 0.0
+    w[4] = 1.0
+    sc = omega * DINV[p]
+    for q in (1, 3, 4, 5, 7):
+        if a[q] != 0.0:
+            w[(by[y + q // 3 - 1] - by[y] + 1) * 3 + bx[x + q % 3 - 1] - bx[x] + 1] -= sc * a[q]
+    k = 0
+    for q in range(9):
+        if w[q] != 0.0:
+            ps[p, k] = q
+            pw[p, k] = w[q]
+            k += 1
+    pn[p] = k
 
 
 @njit(cache=True)
@@ -317,22 +522,20 @@ def _down(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, 
     cs, cw = OFF[k + 1], W[k + 1]
     lo, hi = XLO[OFFY[k]:OFFY[k + 1]], XHI[OFFY[k]:OFFY[k + 1]]
     B[cs:cs + H[k + 1] * cw] = 0.0
-    for p in range(s + w + lo[1], s + w + hi[1] + 1):
-        X[p] = 0.0
     for y in range(1, h + 1):
         if y <= h - 2:
+            # from 0: the east and northern neighbours are still 0 when row p is swept, so only
+            # the west and southern couplings enter (and stale values there are never read)
             base = s + y * w
-            if y + 1 <= h - 2:
-                for p in range(base + w + lo[y + 1], base + w + hi[y + 1] + 1):
-                    X[p] = 0.0
-            left = X[base + lo[y] - 1]
+            left = 0.0
+            e_left = E[base + lo[y] - 1]
             for p in range(base + lo[y], base + hi[y] + 1):
-                acc = B[p] - E[p] * X[p + 1] - E[p - 1] * left - N[p] * X[p + w] - N[p - w] * X[p - w]
+                acc = B[p] - e_left * left - N[p - w] * X[p - w]
                 if nine:
-                    acc -= (NE[p] * X[p + w + 1] + NE[p - w - 1] * X[p - w - 1]
-                            + NW[p] * X[p + w - 1] + NW[p - w + 1] * X[p - w + 1])
+                    acc -= NE[p - w - 1] * X[p - w - 1] + NW[p - w + 1] * X[p - w + 1]
                 left = acc * DINV[p]
                 X[p] = left
+                e_left = E[p]
         r = y - 1
         if 1 <= r <= h - 2:
             base = s + r * w
@@ -437,9 +640,9 @@ def vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE,
 
 @njit(cache=True)
 def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, pos,
-        D0, E0, N0, b, x, atol, maxiter):
-    """CG on the level-0 operator ``(D0, E0, N0)`` (float64) preconditioned by the V-cycle (in
-    the precision of ``D``), in place on the row vector ``x``, to ``max|b - A x| <= atol``.
+        b, x, atol, maxiter):
+    """CG on the level-0 operator preconditioned by the V-cycle, in place on the row vector
+    ``x``, to ``max|b - A x| <= atol``.
     Returns the iterations (``maxiter`` if not reached, -1 if the residual is not finite).
 
     Two sweeps per iteration besides the V-cycle: ``p = s + beta p`` fused with ``q = A p``
@@ -465,8 +668,8 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW
     finite = True
     for y in range(1, h - 1):
         for p in range(y * w + lo[y], y * w + hi[y] + 1):
-            r = rg[p] - (D0[p] * xg[p] + _upper_at(E0, N0, E0, N0, xg, p, w, False)
-                         + _lower_at(E0, N0, E0, N0, xg, p, w, False))
+            r = rg[p] - (D[p] * xg[p] + _upper_at(E, N, NE, NW, xg, p, w, False)
+                         + _lower_at(E, N, NE, NW, xg, p, w, False))
             rg[p] = r
             B[p] = r
             rmax = max(rmax, abs(r))
@@ -488,8 +691,8 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW
                     c = y - 1
                     if c >= 1:
                         for p in range(c * w + lo[c], c * w + hi[c] + 1):
-                            q = (D0[p] * pg[p] + _upper_at(E0, N0, E0, N0, pg, p, w, False)
-                                 + _lower_at(E0, N0, E0, N0, pg, p, w, False))
+                            q = (D[p] * pg[p] + _upper_at(E, N, NE, NW, pg, p, w, False)
+                                 + _lower_at(E, N, NE, NW, pg, p, w, False))
                             qg[p] = q
                             pq += pg[p] * q
                 alpha = rs / pq
@@ -543,3 +746,78 @@ def coarsest(D, E, N, NE, NW, H, W):
                 A[i, j] += c
                 A[j, i] += c
     return cpos, A
+
+
+@njit(cache=True)
+def update_coarse(D0, E0, N0, NE0, NW0, D1, DINV1, E1, N1, NE1, NW1, H, W, by, bx, cH, cW, omega, full, pn, ps,
+                  pw):
+    """Move the Galerkin product of a level (``full``, with its prolongation ``pn, ps, pw``) from
+    the operator ``(D0 ... NW0)`` to ``(D1 ... NW1)`` on the same frame, in place, like
+    :func:`update_level`: new prolongation rows where a row's stencil changed, new shares next
+    to them, exact zeros for blocks left without rows. Returns the coarse rows."""
+    comb, pairs_n, pairs_t, pairs_u = _tables()
+    HW = H * W
+    changed = np.zeros(HW, np.bool_)
+    todo = np.zeros(HW, np.bool_)
+    a0 = np.zeros(9)
+    a1 = np.zeros(9)
+    for y in range(1, H - 1):
+        for x in range(1, W - 1):
+            p = y * W + x
+            _stencil_row(D0, E0, N0, NE0, NW0, p, W, a0)
+            _stencil_row(D1, E1, N1, NE1, NW1, p, W, a1)
+            for q in range(9):
+                if a0[q] != a1[q]:
+                    changed[p] = True
+            if changed[p]:
+                for dy in range(-1, 2):
+                    for dx in range(-1, 2):
+                        todo[p + dy * W + dx] = True
+    w = np.zeros(9)
+    ap = np.zeros(9)
+    for y in range(1, H - 1):
+        for x in range(1, W - 1):
+            p = y * W + x
+            if todo[p] and D0[p] > 0.0:
+                _stencil_row(D0, E0, N0, NE0, NW0, p, W, a0)
+                _galerkin_share(a0, p, y, x, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, ap, -1.0,
+                                full)
+    for y in range(1, H - 1):
+        for x in range(1, W - 1):
+            p = y * W + x
+            if changed[p]:
+                _prolongation_row(D1, DINV1, E1, N1, NE1, NW1, p, y, x, W, by, bx, omega, a1, w, pn, ps, pw)
+    for y in range(1, H - 1):
+        for x in range(1, W - 1):
+            p = y * W + x
+            if todo[p] and D1[p] > 0.0:
+                _stencil_row(D1, E1, N1, NE1, NW1, p, W, a1)
+                _galerkin_share(a1, p, y, x, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, ap, 1.0,
+                                full)
+    filled = np.zeros(cH * cW, np.int64)
+    for y in range(1, H - 1):
+        for x in range(1, W - 1):
+            if D1[y * W + x] > 0.0:
+                filled[by[y] * cW + bx[x]] += 1
+    rows = 0
+    for c in range(cW, cH * cW - cW):
+        if filled[c] == 0:
+            full[0, c] = full[1, c] = full[2, c] = full[3, c] = full[4, c] = 0.0
+            full[1, c - 1] = 0.0
+            full[2, c - cW] = 0.0
+            full[3, c - cW - 1] = 0.0
+            full[4, c - cW + 1] = 0.0
+        else:
+            rows += 1
+    return rows
+
+
+@njit(cache=True)
+def frame_mask(jj, ii, H, W, oy, ox):
+    """The frame mask of the rows at grid positions ``jj, ii`` and their frame positions."""
+    mask = np.zeros(H * W, np.bool_)
+    pos = np.empty(jj.size, np.int64)
+    for r in range(jj.size):
+        pos[r] = (jj[r] - oy + 1) * W + ii[r] - ox + 1
+        mask[pos[r]] = True
+    return mask, pos

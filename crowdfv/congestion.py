@@ -114,6 +114,13 @@ class GridStencil:
     pos: np.ndarray
     jj: np.ndarray
     ii: np.ndarray
+    #: the frame's rows, and the grid position of its first interior position
+    height: int = 0
+    goy: int = 0
+    gox: int = 0
+    #: shared by every problem of one floor: the last hierarchy built on it (see
+    #: :meth:`GeometricSA.from_stencil`), ``None`` for no reuse
+    cache: dict | None = None
 
     def rows(self, rows) -> "GridStencil":
         """The same stencil for the problem on ``rows`` (of this one)."""
@@ -265,7 +272,8 @@ class CongestionOperator:
         H, W, oy, ox, pos, D, E, N, ok = mg.fine_level(self.L.indptr, self.L.indices, self.L.data, jj, ii)
         if not ok:  # (cannot happen: L couples face neighbours only, symmetrically)
             raise RuntimeError("the congestion operator is not a symmetric 5-point stencil")
-        return GridStencil(D=D, E=E, N=N, width=int(W), pos=pos, jj=jj, ii=ii)
+        return GridStencil(D=D, E=E, N=N, width=int(W), pos=pos, jj=jj, ii=ii, goy=int(oy), gox=int(ox),
+                           height=int(H), cache={})
 
     @cached_property
     def degree(self):
@@ -299,7 +307,17 @@ class CongestionOperator:
     def restrict(self, rows) -> "WorkingSet":
         """``L`` on the rows ``rows`` (sorted): Dirichlet (z = 0) on every row outside."""
         rows = np.asarray(rows, dtype=np.int64)
-        M = self.L[rows][:, rows] if rows.size < self.n else self.L
+        M = self.L
+        if rows.size < self.n:
+            st = self.stencil if rows.size > AMG_ROWS else None
+            if st is not None and np.all(np.diff(st.pos[rows]) > 0):  # rows in grid order: read off the stencil
+                from . import _kernels
+
+                indptr, indices, data = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos[rows], st.jj[rows],
+                                                         st.ii[rows])
+                M = sp.csr_matrix((data, indices, indptr), shape=(rows.size, rows.size))
+            else:
+                M = self.L[rows][:, rows]
         closed = ()
         if self.closed:  # local indices of the closed components entirely inside
             local = np.full(self.n, -1, dtype=np.int64)
@@ -466,8 +484,12 @@ AGGREGATE = 3
 #: 2/3). Not 1: at 1 a one-cell aggregate with one neighbour j prolongs to e_j alone, two of them
 #: next to the same j make the coarse operator singular (a wedge's staircase wall does that).
 SA_OMEGA = 0.9
-#: precision of the V-cycle (the preconditioner); CG itself runs in float64
-CYCLE_DTYPE = np.float32
+#: a reused hierarchy's frame: the rows' bounding box plus this many cells on every side
+FRAME_MARGIN = 24
+#: incremental updates of a hierarchy before it is built afresh (round-off of the updates)
+MAX_UPDATES = 64
+#: rows of the coarsest level, solved densely (a 300-row Cholesky cost 2 ms per setup at 10^6 cells)
+MAX_COARSE = 60
 
 
 class GeometricSA:
@@ -498,7 +520,7 @@ class GeometricSA:
     ((3600, 400, 49), True, True)
     """
 
-    def __init__(self, M, jj, ii, *, max_coarse=300):
+    def __init__(self, M, jj, ii, *, max_coarse=MAX_COARSE):
         from . import _multigrid as mg
 
         A = M.tocsr()
@@ -511,20 +533,151 @@ class GeometricSA:
         self._build(*fine, max_coarse=max_coarse)
 
     @classmethod
-    def from_stencil(cls, grid: "GridStencil", rows, *, max_coarse=300) -> "GeometricSA":
+    def from_stencil(cls, grid: "GridStencil", rows, *, max_coarse=MAX_COARSE) -> "GeometricSA":
         """The hierarchy of ``grid``'s operator restricted to ``rows`` (Dirichlet around them),
-        read off the stencil: no sparse matrix is built."""
+        read off the stencil: no sparse matrix is built.
+
+        With ``grid.cache``, the last hierarchy built on the floor is the starting point: if
+        its frame holds the rows, it moves to them in place (the old one is then spent): only
+        the level-1 couplings next to rows whose stencil changed are recomputed
+        (:func:`crowdfv._multigrid.update_level`), the levels above are rebuilt (they are
+        small). The result equals a fresh build up to round-off. The frame is the rows'
+        bounding box plus :data:`FRAME_MARGIN` cells; after :data:`MAX_UPDATES` moves, or
+        when the stencil of more than a quarter of the rows changed, it is built afresh.
+        """
         from . import _multigrid as mg
 
+        jj, ii = grid.jj[rows], grid.ii[rows]
+        if not np.all(grid.D[grid.pos[rows]] > 0):
+            raise ValueError("GeometricSA: every row needs a positive diagonal (a cell walled in on four "
+                             "sides has no equation)")
+        prev = None if grid.cache is None else grid.cache.get("geometric")
+        if (prev is not None and prev._first is not None and not prev._spent and prev._updates < MAX_UPDATES
+                and prev._holds(jj, ii)):
+            H, W, oy, ox = prev._frame
+            mask, pos = mg.frame_mask(jj, ii, H, W, oy, ox)
+            full, pn, ps, pw, by, bx, cH, cW = prev._first
+            D, DINV, E, N = (a[:H * W] for a in prev._flat[:4])
+            coarse_rows = mg.update_level(prev._mask, mask, grid.D, grid.E, grid.N, grid.width, grid.goy, grid.gox,
+                                          H, W, oy, ox, D, DINV, E, N, by, bx, cH, cW, SA_OMEGA, full, pn, ps, pw,
+                                          0.25 * rows.size)
+            if coarse_rows >= 0:  # (else nothing was changed: build afresh)
+                self = cls.__new__(cls)
+                self.__dict__.update(prev.__dict__)
+                prev._spent = True
+                self._mask, self._pos, self._updates = mask, pos, prev._updates + 1
+                self._finish(rows.size, coarse_rows, max_coarse, update=True)
+                grid.cache["geometric"] = self
+                return self
         self = cls.__new__(cls)
-        self._build(*mg.principal_level(grid.D, grid.E, grid.N, grid.width, grid.pos[rows], grid.jj[rows],
-                                        grid.ii[rows]), max_coarse=max_coarse)
+        self._fresh(grid, jj, ii, max_coarse, margin=FRAME_MARGIN if grid.cache is not None else 0)
+        if grid.cache is not None:
+            grid.cache["geometric"] = self
         return self
+
+    def _fresh(self, grid, jj, ii, max_coarse, *, margin):
+        from . import _multigrid as mg
+
+        # the frame: the rows' box plus the margin, inside the floor's box
+        oy, ox = max(int(jj.min()) - margin, grid.goy), max(int(ii.min()) - margin, grid.gox)
+        top, right = min(int(jj.max()) + margin, grid.goy + grid.height - 3), min(int(ii.max()) + margin,
+                                                                                  grid.gox + grid.width - 3)
+        H, W = top - oy + 3, right - ox + 3
+        frames, tables = [(H, W)], []
+        fy, fx = oy, ox
+        while H > 3 or W > 3:  # every level's frame, down to one block
+            H, W, fy, fx, by, bx = mg.block_tables(H, W, fy, fx, AGGREGATE)
+            tables.append((by, bx))
+            frames.append((H, W))
+        H, W = frames[0]
+        sizes = np.array([h * w for h, w in frames], dtype=np.int64)
+        self._frames, self._tables = frames, tables
+        self._flat = tuple(np.zeros(int(sizes.sum())) for _ in range(6))  # D, DINV, E, N, NE, NW
+        self._off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self._frame = (frames[0][0], frames[0][1], oy, ox)
+        self._mask = np.zeros(H * W, dtype=bool)
+        self._mask[(jj - oy + 1) * W + ii - ox + 1] = True
+        self._pos = ((jj - oy + 1) * W + ii - ox + 1).astype(np.int64)
+        self._updates, self._spent, self._second = 0, False, None
+        D, DINV, E, N, NE, NW = (a[:H * W] for a in self._flat)
+        mg.masked_level(self._mask, grid.D, grid.E, grid.N, grid.width, grid.goy, grid.gox, H, W, oy, ox,
+                        D, DINV, E, N)
+        if len(tables):
+            by, bx = tables[0][:2]
+            cH, cW = frames[1]
+            full, coarse_rows, pn, ps, pw = mg.coarsen(D, DINV, E, N, NE, NW, H, W, by, bx, cH, cW, SA_OMEGA)
+            self._first = (full, pn, ps, pw, by, bx, cH, cW)
+        else:
+            self._first, coarse_rows = None, 0
+        self._finish(jj.size, coarse_rows, max_coarse)
+
+    def _finish(self, n, coarse_rows, max_coarse, *, update=False):
+        """Levels 1 and up from the level-1 Galerkin product (level 2's moved like level 1's when
+        ``update``, from :attr:`_second`), the spans, the coarsest inverse."""
+        from . import _multigrid as mg
+
+        frames, tables, off = self._frames, self._tables, self._off
+        D, DINV, E, N, NE, NW = self._flat
+        sizes = [n]
+        second = None
+        if self._first is not None and n > max_coarse and coarse_rows < n:
+            full = self._first[0]
+            k = 1
+            while True:
+                s, e = off[k], off[k + 1]
+                old = None
+                if k == 1 and update and self._second is not None:
+                    old = tuple(a[s:e].copy() for a in (D, E, N, NE, NW))
+                for dst, src in zip((D, E, N, NE, NW), full):
+                    dst[s:e] = src
+                np.divide(1.0, D[s:e], out=DINV[s:e], where=D[s:e] > 0)
+                DINV[s:e][D[s:e] <= 0] = 0.0
+                sizes.append(int(coarse_rows))
+                if coarse_rows <= max_coarse or k >= len(tables):
+                    break
+                (h, w), (ch, cw) = frames[k], frames[k + 1]
+                by, bx = tables[k][:2]
+                if old is not None:
+                    full, pn, ps, pw = self._second
+                    rows_next = mg.update_coarse(*old, D[s:e], DINV[s:e], E[s:e], N[s:e], NE[s:e], NW[s:e], h, w,
+                                                 by, bx, ch, cw, SA_OMEGA, full, pn, ps, pw)
+                    second = self._second
+                else:
+                    full, rows_next, pn, ps, pw = mg.coarsen(D[s:e], DINV[s:e], E[s:e], N[s:e], NE[s:e], NW[s:e],
+                                                             h, w, by, bx, ch, cw, SA_OMEGA)
+                    if k == 1:
+                        second = (full, pn, ps, pw)
+                if rows_next >= coarse_rows:
+                    break
+                coarse_rows = rows_next
+                k += 1
+        self._second = second  # (None when level 2 was not built from this level 1)
+        L = len(sizes)
+        self.sizes = tuple(sizes)
+        Hs = np.array([f[0] for f in frames[:L]], dtype=np.int64)
+        Ws = np.array([f[1] for f in frames[:L]], dtype=np.int64)
+        offy = np.concatenate([[0], np.cumsum(Hs)]).astype(np.int64)
+        offx = np.concatenate([[0], np.cumsum(Ws)]).astype(np.int64)
+        BY = np.concatenate([t[0] for t in tables[:L - 1]] + [np.zeros(1, np.int64)])
+        BX = np.concatenate([t[1] for t in tables[:L - 1]] + [np.zeros(1, np.int64)])
+        spans = [mg.extents(D[off[k]:off[k + 1]], Hs[k], Ws[k]) for k in range(L)]
+        XLO, XHI = (np.concatenate([sp_[i] for sp_ in spans]) for i in range(2))
+        self._geometry = (L, off[:L + 1].copy(), Hs, Ws, offy, offx, BY, BX, XLO, XHI, SA_OMEGA)
+        s, e = off[L - 1], off[L]
+        cpos, dense = mg.coarsest(D[s:e], E[s:e], N[s:e], NE[s:e], NW[s:e], Hs[-1], Ws[-1])
+        self._arrays = (D, DINV, E, N, NE, NW, cpos, np.ascontiguousarray(_dense_inverse(dense)))
+        self._levels = [(Hs[k], Ws[k], D[off[k]:off[k + 1]], E[off[k]:off[k + 1]], N[off[k]:off[k + 1]],
+                         NE[off[k]:off[k + 1]], NW[off[k]:off[k + 1]]) for k in range(L)]
+
+    def _holds(self, jj, ii):
+        H, W, oy, ox = self._frame
+        return bool(jj.min() >= oy and ii.min() >= ox and jj.max() <= oy + H - 3 and ii.max() <= ox + W - 3)
 
     def _build(self, H, W, oy, ox, pos, D, E, N, *, max_coarse):
         from . import _multigrid as mg
 
         self._pos = pos
+        self._spent, self._updates = False, 0
         levels = [(H, W, D, E, N, np.zeros_like(D), np.zeros_like(D))]
         tables = []
         sizes = [pos.size]
@@ -532,11 +685,11 @@ class GeometricSA:
             H, W, D, E, N, NE, NW = levels[-1]
             cH, cW, oy, ox, by, bx = mg.block_tables(H, W, oy, ox, AGGREGATE)
             dinv = np.divide(1.0, D, out=np.zeros_like(D), where=D > 0)
-            *coarse, rows = mg.coarsen(D, dinv, E, N, NE, NW, H, W, by, bx, cH, cW, SA_OMEGA)
+            full, rows, *_ = mg.coarsen(D, dinv, E, N, NE, NW, H, W, by, bx, cH, cW, SA_OMEGA)
             if rows >= sizes[-1]:
                 break
             tables.append((by, bx))
-            levels.append((cH, cW, *coarse))
+            levels.append((cH, cW, full[0].copy(), full[1].copy(), full[2].copy(), full[3].copy(), full[4].copy()))
             sizes.append(int(rows))
         self.sizes = tuple(sizes)
         H, W = (np.array([lev[i] for lev in levels], dtype=np.int64) for i in range(2))
@@ -550,15 +703,18 @@ class GeometricSA:
         DINV = np.divide(1.0, D, out=np.zeros_like(D), where=D > 0)
         cpos, dense = mg.coarsest(*levels[-1][2:], levels[-1][0], levels[-1][1])
         cinv = np.ascontiguousarray(_dense_inverse(dense))
-        self._operator = tuple(levels[0][2:5])  # (D, E, N) of M, float64: CG's operator
-        self._arrays = tuple(a.astype(CYCLE_DTYPE) for a in (D, DINV, E, N, NE, NW)) + (
-            cpos, cinv.astype(CYCLE_DTYPE))
+        self._arrays = (D, DINV, E, N, NE, NW, cpos, cinv)
         self._levels = levels
+
+    def _check(self):
+        if self._spent:
+            raise RuntimeError("this GeometricSA has moved to another set of rows (from_stencil reuses it)")
 
     def __call__(self, r):
         """One V-cycle applied to the residual ``r``."""
         from . import _multigrid as mg
 
+        self._check()
         return mg.vcycle(*self._geometry, *self._arrays, self._pos, np.ascontiguousarray(r, dtype=float))
 
     def solve(self, b, x0=None, *, atol, maxiter=200):
@@ -569,8 +725,9 @@ class GeometricSA:
         """
         from . import _multigrid as mg
 
+        self._check()
         x = np.zeros(self.sizes[0]) if x0 is None else np.array(x0, dtype=float)
-        its = mg.pcg(*self._geometry, *self._arrays, self._pos, *self._operator,
+        its = mg.pcg(*self._geometry, *self._arrays, self._pos,
                      np.ascontiguousarray(b, dtype=float), x, float(atol), int(maxiter))
         if its < 0:
             raise FloatingPointError("GeometricSA.solve: the CG residual is not finite")
@@ -676,6 +833,10 @@ def predict(problem: LCPProblem, z0, *, sweeps=2, width=2):
     if problem.red is None or sweeps <= 0:
         return z0
     z = np.maximum(z0, 0.0)
+    if c.size > AMG_ROWS:  # the same sweeps, compiled
+        from . import _kernels
+
+        return _kernels.predict_sweeps(M.indptr, M.indices, M.data, c, z, problem.red, problem.tol, width, sweeps)
     act = (z > 0).astype(float)
     adj = problem.adjacency
     if adj is None:

@@ -73,6 +73,10 @@ class RowValues:
         """The values on ``rows`` (sorted), 0 where unknown."""
         if self.rows.size == 0:
             return np.zeros(len(rows))
+        if len(rows) > cg.AMG_ROWS:  # a merge of the two sorted lists (compiled): a tenth of the binary search
+            from . import _kernels
+
+            return _kernels.gather_sorted(self.rows, self.values, np.asarray(rows, dtype=np.int64))
         pos = np.minimum(np.searchsorted(self.rows, rows), self.rows.size - 1)
         return np.where(self.rows[pos] == rows, self.values[pos], 0.0)
 

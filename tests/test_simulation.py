@@ -216,6 +216,32 @@ def test_the_projection_on_a_working_set_is_the_projection_on_the_floor(monkeypa
     np.testing.assert_allclose(sim.p, ref.p, rtol=0, atol=1e-8 * max(1.0, ref.p.max()))
 
 
+def test_moved_hierarchies_give_the_projection_of_fresh_ones(monkeypatch):
+    # the room at 10 cm with the multigrid path from 60 rows on: its hierarchy follows the packed
+    # zone from step to step (moved in place, CongestionOperator.stencil's cache) or is built afresh
+    sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.1", "run.t_end=4"])
+    monkeypatch.setattr(cg, "AMG_ROWS", 60)
+    moves = []
+    real = cg.GeometricSA.from_stencil.__func__
+
+    def spy(cls, grid, rows, **k):
+        h = real(cls, grid, rows, **k)
+        moves.append(h._updates)
+        return h
+
+    monkeypatch.setattr(cg.GeometricSA, "from_stencil", classmethod(spy))
+    sim = Simulation(sc)
+    sim.advance_to(4.0)
+    assert sum(m > 0 for m in moves) > 0.5 * len(moves) > 20
+    monkeypatch.setattr(cg, "MAX_UPDATES", 0)  # always afresh
+    moves.clear()
+    ref = Simulation(sc)
+    ref.advance_to(4.0)
+    assert moves and not any(moves)
+    np.testing.assert_allclose(sim.rho, ref.rho, rtol=0, atol=1e-9 * sim.rho_max)
+    np.testing.assert_allclose(sim.p, ref.p, rtol=0, atol=1e-8 * max(1.0, ref.p.max()))
+
+
 def test_blas_runs_on_one_thread_inside_the_projection_only():
     from threadpoolctl import threadpool_info
 

@@ -1,0 +1,145 @@
+"""The compiled geometric multigrid: the stencil kernels against scipy, a moved hierarchy against a fresh one."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from crowdfv import _kernels, _multigrid as mg
+from crowdfv import congestion as cg
+from crowdfv.grid import Grid
+
+
+def _floor(seed, ny, nx, *, holes=0.08):
+    rng = np.random.default_rng(seed)
+    floor = rng.uniform(size=(ny, nx)) > holes
+    floor[:, nx // 2] &= np.arange(ny) % 7 != 3  # a wall with gaps
+    ex = np.zeros_like(floor)
+    ex[ny // 2, nx - 1] = True
+    floor &= ~ex
+    return cg.CongestionOperator.from_grid(Grid.from_masks(floor, ex, h=0.5)), rng
+
+
+def _blob(op, rng, centre, radius, *, holes=0.0):
+    """Rows (sorted) of the floor within ``radius`` cells of ``centre``, a few random ones dropped."""
+    jj, ii = op.coords
+    inside = (jj - centre[0]) ** 2 + (ii - centre[1]) ** 2 <= radius ** 2
+    inside &= rng.uniform(size=inside.size) >= holes
+    return np.flatnonzero(inside & (op.L.diagonal() > 0))  # (a cell walled in on 4 sides has no equation)
+
+
+def test_principal_csr_is_scipy_principal_submatrix():
+    op, rng = _floor(3, 60, 70)
+    st = op.stencil
+    for rows in (np.arange(op.n), _blob(op, rng, (30, 30), 20, holes=0.1), _blob(op, rng, (5, 60), 9)):
+        indptr, indices, data = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos[rows], st.jj[rows],
+                                                 st.ii[rows])
+        mine = sp.csr_matrix((data, indices, indptr), shape=(rows.size, rows.size))
+        ref = op.L[rows][:, rows].tocsr()
+        ref.sort_indices()
+        assert mine.has_sorted_indices
+        assert np.array_equal(mine.indptr, ref.indptr) and np.array_equal(mine.indices, ref.indices)
+        assert np.array_equal(mine.data, ref.data)
+
+
+def test_restrict_reads_large_sets_off_the_stencil(monkeypatch):
+    op, rng = _floor(4, 50, 50)
+    rows = _blob(op, rng, (25, 20), 18, holes=0.05)
+    monkeypatch.setattr(cg, "AMG_ROWS", 100)  # the stencil path above 100 rows
+    fast = op.restrict(rows)
+    monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
+    slow = op.restrict(rows)
+    assert (fast.M != slow.M).nnz == 0 and np.array_equal(fast.boundary, slow.boundary)
+
+
+def test_gather_sorted_matches_a_binary_search():
+    rng = np.random.default_rng(0)
+    src = np.unique(rng.integers(0, 5000, 3000))
+    vals = rng.normal(size=src.size)
+    rows = np.unique(rng.integers(0, 5000, 2500))
+    pos = np.minimum(np.searchsorted(src, rows), src.size - 1)
+    ref = np.where(src[pos] == rows, vals[pos], 0.0)
+    assert np.array_equal(_kernels.gather_sorted(src, vals, rows), ref)
+    assert np.array_equal(_kernels.gather_sorted(src[:0], vals[:0], rows), np.zeros(rows.size))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_compiled_predictor_is_the_numpy_one(monkeypatch, seed):
+    op, rng = _floor(seed, 80, 80)
+    rs = np.clip(rng.normal(1.0, 0.35, op.n), 0, None)
+    prob = op.problem(rs, rho_max=1.0)
+    z0 = np.where(rng.uniform(size=op.n) < 0.5, rng.uniform(0, 3, op.n), 0.0) - 0.1
+    monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
+    ref = cg.predict(prob, z0.copy(), sweeps=4)
+    monkeypatch.setattr(cg, "AMG_ROWS", 10)
+    fast = cg.predict(prob, z0.copy(), sweeps=4)
+    assert (ref != np.maximum(z0, 0)).sum() > 100  # the sweeps moved many rows
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-13)
+
+
+def _same_hierarchy(a, b, rng):
+    """Two hierarchies of the same rows act the same: V-cycles and CG solves agree."""
+    assert a.sizes == b.sizes
+    r = rng.normal(size=a.sizes[0])
+    np.testing.assert_allclose(a(r), b(r), rtol=1e-9, atol=1e-9 * np.abs(b(r)).max())
+    xa, ia = a.solve(r, None, atol=1e-10)
+    xb, ib = b.solve(r, None, atol=1e-10)
+    assert abs(ia - ib) <= 1
+    np.testing.assert_allclose(xa, xb, atol=1e-8 * np.abs(xb).max())
+
+
+def test_a_moved_hierarchy_equals_a_fresh_one(monkeypatch):
+    monkeypatch.setattr(cg, "MAX_COARSE", 20)  # several levels on a small floor
+    op, rng = _floor(11, 120, 120)
+    grid = op.stencil
+    assert grid.cache is not None
+    grid.cache.clear()
+    # a packed zone that grows, shifts, loses a few rows (and so whole blocks), then shrinks
+    c = (60, 50)
+    sets = [_blob(op, rng, c, 40), _blob(op, rng, c, 41), _blob(op, rng, (61, 50), 41, holes=0.01),
+            _blob(op, rng, (61, 51), 42), _blob(op, rng, (61, 51), 40), _blob(op, rng, (61, 51), 40, holes=0.3)]
+    moved = []
+    for rows in sets:
+        h = cg.GeometricSA.from_stencil(grid.rows(np.arange(op.n)), rows)
+        fresh = cg.GeometricSA.from_stencil(dataclasses.replace(grid, cache=None), rows)
+        moved.append(h._updates)
+        _same_hierarchy(h, fresh, rng)
+        # the operator of its finest level is the principal submatrix
+        x = rng.normal(size=rows.size)
+        M = op.L[rows][:, rows]
+        r = M @ x
+        np.testing.assert_allclose(h.solve(r, None, atol=1e-11)[0], x, atol=1e-8)
+    assert moved[:5] == [0, 1, 2, 3, 4]  # moved in place while a quarter or less of the rows changed
+    assert moved[5] == 0  # a third of the rows gone: built afresh
+
+
+def test_a_row_without_an_equation_is_refused():
+    op, rng = _floor(11, 120, 120)
+    lone = np.flatnonzero(op.L.diagonal() == 0)
+    assert lone.size
+    with pytest.raises(ValueError, match="positive diagonal"):
+        cg.GeometricSA.from_stencil(op.stencil, np.sort(np.concatenate([_blob(op, rng, (60, 50), 10), lone[:1]])))
+
+
+def test_a_spent_hierarchy_refuses_to_solve():
+    op, rng = _floor(5, 60, 60)
+    grid = op.stencil
+    grid.cache.clear()
+    a = cg.GeometricSA.from_stencil(grid, _blob(op, rng, (30, 30), 25))
+    b = cg.GeometricSA.from_stencil(grid, _blob(op, rng, (30, 31), 25))
+    assert b._updates == 1
+    with pytest.raises(RuntimeError, match="moved"):
+        a.solve(np.ones(a.sizes[0]), None, atol=1e-8)
+    assert b.solve(np.ones(b.sizes[0]), None, atol=1e-8)[1] > 0
+
+
+def test_a_hierarchy_is_rebuilt_outside_its_frame_and_after_many_moves(monkeypatch):
+    op, rng = _floor(6, 120, 120)
+    grid = op.stencil
+    grid.cache.clear()
+    monkeypatch.setattr(cg, "MAX_UPDATES", 2)
+    counts = [cg.GeometricSA.from_stencil(grid, _blob(op, rng, (45, 45), 40 + k % 2))._updates for k in range(4)]
+    assert counts == [0, 1, 2, 0]
+    far = cg.GeometricSA.from_stencil(grid, _blob(op, rng, (100, 100), 15))  # outside the frame and its margin
+    assert far._updates == 0
