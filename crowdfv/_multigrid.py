@@ -19,6 +19,12 @@ are applied as one stencil product plus a block injection / block sum
 (``BY[OFFY[k] + y]``, ``BX[OFFX[k] + x]``: the padded coarse row / column of
 fine row ``y`` / column ``x``).
 
+A hierarchy is moved to another set of rows in place (:func:`update_level`,
+:func:`update_coarse`): a row's share of the Galerkin product ``P^T A P``
+depends only on the stencils and prolongation rows around it, so only the
+shares next to rows whose stencil changed are taken out (with the old
+operator) and put back (with the new one).
+
 One compiled call runs a V-cycle, one a whole preconditioned CG solve, with
 no Python call per level or per iteration. The level kernels are inlined
 into their callers (numba IR), which pass the flags ``nine`` as literals: a
@@ -77,59 +83,6 @@ def fine_level(indptr, indices, data, jj, ii):
         if E[p] != Wv[p + 1] or N[p] != S[p + W]:
             ok = False
     return H, W, oy, ox, pos, D, E, N, ok
-
-
-@njit(cache=True)
-def principal_level(DG, EG, NG, WG, gpos, jj, ii):
-    """Level 0 of a principal submatrix of a stencil operator: the rows at padded positions
-    ``gpos`` of a frame of width ``WG`` (grid positions ``jj``, ``ii``), with the couplings to
-    rows outside dropped (Dirichlet) and the diagonal kept. Returns ``(H, W, oy, ox, pos, D,
-    E, N)`` like :func:`fine_level`."""
-    n = jj.size
-    oy, ox = jj.min(), ii.min()
-    H = jj.max() - oy + 3
-    W = ii.max() - ox + 3
-    pos = np.empty(n, np.int64)
-    row = np.zeros(H * W, np.bool_)
-    D = np.zeros(H * W)
-    E = np.zeros(H * W)
-    N = np.zeros(H * W)
-    for r in range(n):
-        p = (jj[r] - oy + 1) * W + ii[r] - ox + 1
-        pos[r] = p
-        row[p] = True
-        D[p] = DG[gpos[r]]
-    for r in range(n):
-        p = pos[r]
-        if row[p + 1]:
-            E[p] = EG[gpos[r]]
-        if row[p + W]:
-            N[p] = NG[gpos[r]]
-    return H, W, oy, ox, pos, D, E, N
-
-
-@njit(cache=True)
-def principal_level_in(DG, EG, NG, gpos, jj, ii, H, W, oy, ox):
-    """:func:`principal_level` on a given frame ``(H, W, oy, ox)`` (which must hold the rows
-    with a ring of ghosts): ``(pos, D, E, N)``."""
-    n = jj.size
-    pos = np.empty(n, np.int64)
-    row = np.zeros(H * W, np.bool_)
-    D = np.zeros(H * W)
-    E = np.zeros(H * W)
-    N = np.zeros(H * W)
-    for r in range(n):
-        p = (jj[r] - oy + 1) * W + ii[r] - ox + 1
-        pos[r] = p
-        row[p] = True
-        D[p] = DG[gpos[r]]
-    for r in range(n):
-        p = pos[r]
-        if row[p + 1]:
-            E[p] = EG[gpos[r]]
-        if row[p + W]:
-            N[p] = NG[gpos[r]]
-    return pos, D, E, N
 
 
 @njit(cache=True)
@@ -332,20 +285,6 @@ def masked_level(mask, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N):
 
 
 @njit(cache=True)
-def count_changes(old, new, H, W):
-    """Rows whose stencil differs between the masks ``old`` and ``new`` (a row next to a row that
-    came or went)."""
-    n = 0
-    for y in range(1, H - 1):
-        for x in range(1, W - 1):
-            p = y * W + x
-            if (old[p] != new[p] or old[p + 1] != new[p + 1] or old[p - 1] != new[p - 1]
-                    or old[p + W] != new[p + W] or old[p - W] != new[p - W]):
-                n += 1
-    return n
-
-
-@njit(cache=True)
 def update_level(old, new, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N, by, bx, cH, cW, omega,
                  full, pn, ps, pw, limit):
     """Move level 0 (``D, DINV, E, N``) and the level-1 Galerkin product (``full``, with the
@@ -388,6 +327,7 @@ def update_level(old, new, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N
     a = np.zeros(9)
     w = np.zeros(9)
     ap = np.zeros(9)
+    Z = np.zeros(HW)  # (the 5-point level's north-east and north-west couplings)
     for t in range(nt):
         p = tlist[t]
         if old[p]:
@@ -403,7 +343,7 @@ def update_level(old, new, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N
         DINV[p] = 1.0 / a[4] if a[4] > 0.0 else 0.0
     for t in range(count):
         p = clist[t]
-        _prolongation_row5(D, DINV, E, N, p, p // W, p % W, W, by, bx, omega, a, w, pn, ps, pw)
+        _prolongation_row(D, DINV, E, N, Z, Z, p, p // W, p % W, W, by, bx, omega, a, w, pn, ps, pw)
     for t in range(nt):
         p = tlist[t]
         if new[p]:
@@ -433,33 +373,6 @@ def update_level(old, new, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N
         if full[0, c] > 0.0:
             rows += 1
     return rows
-
-
-@njit(cache=True, inline="always")
-def _prolongation_row5(D, DINV, E, N, p, y, x, W, by, bx, omega, a, w, pn, ps, pw):
-    """:func:`_prolongation_row` of a 5-point level."""
-    if DINV[p] == 0.0:
-        pn[p] = 0
-        return
-    a[:] = 0.0
-    a[4] = D[p]
-    a[5] = E[p]
-    a[3] = E[p - 1]
-    a[7] = N[p]
-    a[1] = N[p - W]
-    w[:] = 0.0
-    w[4] = 1.0
-    sc = omega * DINV[p]
-    for q in (1, 3, 4, 5, 7):
-        if a[q] != 0.0:
-            w[(by[y + q // 3 - 1] - by[y] + 1) * 3 + bx[x + q % 3 - 1] - bx[x] + 1] -= sc * a[q]
-    k = 0
-    for q in range(9):
-        if w[q] != 0.0:
-            ps[p, k] = q
-            pw[p, k] = w[q]
-            k += 1
-    pn[p] = k
 
 
 @njit(cache=True)

@@ -177,7 +177,8 @@ def perf_one(n, *, coarse=None, packed_fraction=0.12, steps=5, scheme="upwind"):
         base = hall_scene(coarse)
         src = congested_state(Simulation(base), packed_fraction=packed_fraction)
         sim = Simulation(hall_scene(n).replace(run__scheme=scheme))
-        free = _median_ms(lambda: yardstick_upwind(sim.rho, sim.ux, sim.uy, sim.dt_stable, sim.grid.h), steps)
+        free = _median_ms(lambda: yardstick_upwind(sim.rho, sim.ux, sim.uy, sim.dt_stable, sim.grid.h),
+                          max(steps, 10))
         empty_step = _median_ms(sim.step, steps)  # nothing packed yet: the crowd starts below rho_max
         k = n // coarse
         if k * coarse != n:

@@ -504,10 +504,24 @@ class Simulation:
               "max_kkt_residual", "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac")
 
     def state(self) -> dict:
-        """Everything that evolves, copied: :meth:`restore` of it continues the run bit for bit."""
+        """Everything that evolves, copied: :meth:`restore` of it continues the run bit for bit.
+
+        That includes the multigrid hierarchy the next projection would move
+        (:meth:`crowdfv.congestion.GeometricSA.from_stencil`): a fresh one gives the same
+        projection only to round-off.
+        """
         import copy
 
-        return {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
+        state = {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
+        state["lcp_cache"] = copy.deepcopy(self._lcp_cache(build=False))
+        return state
+
+    def _lcp_cache(self, *, build):
+        """The floor stencil's cache of the congestion operator (``{}`` when none was needed yet)."""
+        op = self.operator if build else self._op
+        if op is None or (not build and "stencil" not in op.__dict__):
+            return {}
+        return op.stencil.cache
 
     def restore(self, state: dict):
         """Continue from a :meth:`state` of a simulation of the same scene."""
@@ -517,6 +531,11 @@ class Simulation:
             raise ValueError(f"the saved state is on a {np.shape(state['rho'])} grid, this one is {self.grid.shape}")
         for k in self._STATE:
             setattr(self, k, copy.deepcopy(state[k]))
+        saved = state.get("lcp_cache") or {}
+        if saved or self._lcp_cache(build=False):
+            cache = self._lcp_cache(build=True)
+            cache.clear()
+            cache.update(copy.deepcopy(saved))
 
     # ------------------------------------------------------------------
     # the loop

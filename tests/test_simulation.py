@@ -265,3 +265,19 @@ def test_blas_runs_on_one_thread_inside_the_projection_only():
             sim.step()  # the user's own loop, not run()
         assert blas_threads() == {2}
     assert seen[0] == {1}
+
+
+def test_state_and_restore_carry_the_moved_hierarchy(monkeypatch):
+    # above AMG_ROWS the projection moves the floor's last hierarchy: a restored run must move the
+    # same one to continue bit for bit
+    sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.1", "run.t_end=3"])
+    monkeypatch.setattr(cg, "AMG_ROWS", 60)
+    ref = Simulation(sc)
+    ref.advance_to(2.0)
+    saved = ref.state()
+    assert "geometric" in saved["lcp_cache"]
+    ref.advance_to(3.0)
+    again = Simulation(sc)
+    again.restore(saved)
+    again.advance_to(3.0)
+    assert np.array_equal(again.rho, ref.rho) and np.array_equal(again.p, ref.p)
