@@ -69,6 +69,8 @@ __all__ = [
     "auto_inner",
     "pcg",
     "GeometricSA",
+    "GridStencil",
+    "PrincipalSubmatrix",
     "kkt_residual",
 ]
 
@@ -90,6 +92,39 @@ class LCPProblem:
     adjacency: sp.csr_matrix | None = None
     #: grid position ``(j, i)`` of each row, for inner solvers that coarsen geometrically
     coords: tuple | None = None
+    #: ``M`` as a 5-point stencil on the grid (:class:`GridStencil`), for inner solvers that
+    #: read the operator of a set of rows off the stencil instead of a sparse matrix
+    grid: "GridStencil | None" = None
+
+
+@dataclass(frozen=True, eq=False)
+class GridStencil:
+    """A symmetric 5-point operator on a padded grid frame of width ``width``, and the rows of a problem on it.
+
+    ``D[p]`` is the diagonal at padded position ``p``, ``E[p]`` the coupling to
+    ``p + 1`` (east), ``N[p]`` to ``p + width`` (north); ``pos``, ``jj``, ``ii``:
+    the padded position and grid position of each row. The operator of a set of
+    rows is the principal submatrix (couplings to rows outside dropped).
+    """
+
+    D: np.ndarray
+    E: np.ndarray
+    N: np.ndarray
+    width: int
+    pos: np.ndarray
+    jj: np.ndarray
+    ii: np.ndarray
+    #: the frame's rows, and the grid position of its first interior position
+    height: int = 0
+    goy: int = 0
+    gox: int = 0
+    #: shared by every problem of one floor: the last hierarchy built on it (see
+    #: :meth:`GeometricSA.from_stencil`), ``None`` for no reuse
+    cache: dict | None = None
+
+    def rows(self, rows) -> "GridStencil":
+        """The same stencil for the problem on ``rows`` (of this one)."""
+        return dataclasses.replace(self, pos=self.pos[rows], jj=self.jj[rows], ii=self.ii[rows])
 
 
 @dataclass(frozen=True)
@@ -229,6 +264,18 @@ class CongestionOperator:
         return np.divmod(self.cells, self.shape[1])
 
     @cached_property
+    def stencil(self) -> GridStencil:
+        """``L`` as a 5-point stencil on the padded grid (computed once)."""
+        from . import _multigrid as mg
+
+        jj, ii = (np.asarray(a, dtype=np.int64) for a in self.coords)
+        H, W, oy, ox, pos, D, E, N, ok = mg.fine_level(self.L.indptr, self.L.indices, self.L.data, jj, ii)
+        if not ok:  # (cannot happen: L couples face neighbours only, symmetrically)
+            raise RuntimeError("the congestion operator is not a symmetric 5-point stencil")
+        return GridStencil(D=D, E=E, N=N, width=int(W), pos=pos, jj=jj, ii=ii, goy=int(oy), gox=int(ox),
+                           height=int(H), cache={})
+
+    @cached_property
     def degree(self):
         """Number of neighbour rows of each row (off-diagonal entries of ``L``)."""
         return np.diff(self.L.indptr) - 1
@@ -260,7 +307,17 @@ class CongestionOperator:
     def restrict(self, rows) -> "WorkingSet":
         """``L`` on the rows ``rows`` (sorted): Dirichlet (z = 0) on every row outside."""
         rows = np.asarray(rows, dtype=np.int64)
-        M = self.L[rows][:, rows] if rows.size < self.n else self.L
+        M = self.L
+        if rows.size < self.n:
+            st = self.stencil if rows.size > AMG_ROWS else None
+            if st is not None and np.all(np.diff(st.pos[rows]) > 0):  # rows in grid order: read off the stencil
+                from . import _kernels
+
+                indptr, indices, data = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos[rows], st.jj[rows],
+                                                         st.ii[rows])
+                M = sp.csr_matrix((data, indices, indptr), shape=(rows.size, rows.size))
+            else:
+                M = self.L[rows][:, rows]
         closed = ()
         if self.closed:  # local indices of the closed components entirely inside
             local = np.full(self.n, -1, dtype=np.int64)
@@ -269,7 +326,7 @@ class CongestionOperator:
         boundary = (np.diff(M.indptr) - 1) < self.degree[rows]
         jj, ii = self.coords
         return WorkingSet(rows=rows, M=M.tocsr(), boundary=boundary, closed=closed, red=self.red[rows],
-                          exit_faces=self.exit_faces[rows], coords=(jj[rows], ii[rows]))
+                          exit_faces=self.exit_faces[rows], coords=(jj[rows], ii[rows]), operator=self)
 
     def upper(self, *, rho_max, dt, h):
         """The bound of each row in density units: rho_max on the floor, the door's budget on capped exits."""
@@ -302,10 +359,17 @@ class WorkingSet:
     red: np.ndarray
     exit_faces: np.ndarray
     coords: tuple
+    #: the floor's operator these rows come from (its :attr:`~CongestionOperator.stencil`)
+    operator: "CongestionOperator | None" = None
 
     @property
     def n(self):
         return self.rows.size
+
+    @property
+    def grid(self) -> GridStencil | None:
+        """``M`` as a stencil on the grid (``None`` without the floor's operator)."""
+        return None if self.operator is None else self.operator.stencil.rows(self.rows)
 
     @cached_property
     def adjacency(self):
@@ -321,7 +385,7 @@ class WorkingSet:
         """The LCP of a step on these rows (``upper``: a bound per row of the set, or a number)."""
         bound = rho_max if upper is None else upper
         return LCPProblem(M=self.M, c=bound - rho_star_rows, closed=self.closed, tol=tol * rho_max,
-                          red=self.red, adjacency=self.adjacency, coords=self.coords)
+                          red=self.red, adjacency=self.adjacency, coords=self.coords, grid=self.grid)
 
 
 # ---------------------------------------------------------------------------
@@ -396,15 +460,20 @@ def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
         return np.zeros(0), 0
     cached = None if context is None or rows is None else context.get("amg")
     coords = None if context is None or rows is None else context.get("coords")
+    grid = None if context is None or rows is None else context.get("grid")
     if cached is not None and np.array_equal(cached[0], rows):
         precondition = cached[1]
     else:
-        if coords is not None:
+        if grid is not None:
+            precondition = GeometricSA.from_stencil(grid, rows)
+        elif coords is not None:
             precondition = GeometricSA(M, coords[0][rows], coords[1][rows])
         else:
             precondition = _amg_hierarchy(M).aspreconditioner(cycle="V")
         if context is not None and rows is not None:
             context["amg"] = (np.array(rows), precondition)
+    if hasattr(precondition, "solve"):  # a compiled hierarchy runs the whole CG loop itself
+        return precondition.solve(b, x0, atol=atol)
     return pcg(M, b, x0, precondition, atol=atol)
 
 
@@ -415,6 +484,12 @@ AGGREGATE = 3
 #: 2/3). Not 1: at 1 a one-cell aggregate with one neighbour j prolongs to e_j alone, two of them
 #: next to the same j make the coarse operator singular (a wedge's staircase wall does that).
 SA_OMEGA = 0.9
+#: a reused hierarchy's frame: the rows' bounding box plus this many cells on every side
+FRAME_MARGIN = 24
+#: incremental updates of a hierarchy before it is built afresh (round-off of the updates)
+MAX_UPDATES = 64
+#: rows of the coarsest level, solved densely (a 300-row Cholesky cost 2 ms per setup at 10^6 cells)
+MAX_COARSE = 60
 
 
 class GeometricSA:
@@ -424,81 +499,262 @@ class GeometricSA:
     :data:`AGGREGATE` x :data:`AGGREGATE` grid positions; the tentative
     prolongation (piecewise constant on the blocks) is smoothed by one damped
     Jacobi step, the coarse operators are Galerkin products, the coarsest
-    level is factorised (SuperLU). The setup is a few sparse products (no
-    strength graph, no aggregation search): about a third of a Ruge-Stuben
-    setup on the packed zone of 10^6 cells, with operator complexity 1.2
-    instead of 2.2. Smoothing: one forward Gauss-Seidel sweep before the
-    coarse correction, one backward after, so the V-cycle is symmetric
-    positive definite and a CG preconditioner.
+    level (at most ``max_coarse`` rows) is solved densely (Cholesky; a
+    pseudo-inverse if it is singular). Smoothing: one forward Gauss-Seidel
+    sweep before the coarse correction, one backward after, so the V-cycle
+    is symmetric positive definite and a CG preconditioner.
+
+    Every level is a 9-point stencil on grid positions, so setup, V-cycle and
+    the whole CG loop (:meth:`solve`) are compiled kernels
+    (:mod:`crowdfv._multigrid`, numba): no strength graph, no aggregation
+    search, no sparse matrix products, no Python call per level. ``M`` must
+    couple each row only to rows at most one cell away (``jj``, ``ii``: the
+    rows' grid positions); the floor operator does.
 
     >>> n = 60; jj, ii = np.divmod(np.arange(n * n), n)
     >>> t = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
     >>> lap = (sp.kron(sp.eye(n), t) + sp.kron(t, sp.eye(n))).tocsr()   # Dirichlet square
     >>> vc = GeometricSA(lap, jj, ii)
-    >>> len(vc.levels), pcg(lap, np.ones(n * n), None, vc, atol=1e-10)[1] <= 15   # 10 decades
-    (2, True)
+    >>> x, its = vc.solve(np.ones(n * n), None, atol=1e-10)           # 10 decades
+    >>> vc.sizes, its <= 15, bool(np.abs(lap @ x - 1.0).max() <= 1e-10)
+    ((3600, 400, 49), True, True)
     """
 
-    def __init__(self, M, jj, ii, *, max_coarse=300):
-        from scipy.sparse.linalg import splu
+    def __init__(self, M, jj, ii, *, max_coarse=MAX_COARSE):
+        from . import _multigrid as mg
 
         A = M.tocsr()
-        self.levels = []  # (A, P, R) of each level above the coarsest
-        while A.shape[0] > max_coarse:
-            n = A.shape[0]
-            width = int(ii.max()) // AGGREGATE + 2
-            key = (jj // AGGREGATE) * width + ii // AGGREGATE
-            used = np.zeros(int(key.max()) + 1, dtype=bool)
-            used[key] = True
-            blocks = np.flatnonzero(used)
-            if blocks.size >= n:
+        A.sum_duplicates()
+        jj, ii = np.asarray(jj, dtype=np.int64), np.asarray(ii, dtype=np.int64)
+        *fine, ok = mg.fine_level(A.indptr, A.indices, A.data, jj, ii)
+        if not ok or not np.all(fine[5][fine[4]] > 0):
+            raise ValueError("GeometricSA: the operator must be a symmetric 5-point stencil on the grid "
+                             "positions (jj, ii) of its rows, with a positive diagonal")
+        self._build(*fine, max_coarse=max_coarse)
+
+    @classmethod
+    def from_stencil(cls, grid: "GridStencil", rows, *, max_coarse=MAX_COARSE) -> "GeometricSA":
+        """The hierarchy of ``grid``'s operator restricted to ``rows`` (Dirichlet around them),
+        read off the stencil: no sparse matrix is built.
+
+        With ``grid.cache``, the last hierarchy built on the floor is the starting point: if
+        its frame holds the rows, it moves to them in place (the old one is then spent): only
+        the level-1 couplings next to rows whose stencil changed are recomputed
+        (:func:`crowdfv._multigrid.update_level`), the levels above are rebuilt (they are
+        small). The result equals a fresh build up to round-off. The frame is the rows'
+        bounding box plus :data:`FRAME_MARGIN` cells; after :data:`MAX_UPDATES` moves, or
+        when the stencil of more than a quarter of the rows changed, it is built afresh.
+        """
+        from . import _multigrid as mg
+
+        jj, ii = grid.jj[rows], grid.ii[rows]
+        if not np.all(grid.D[grid.pos[rows]] > 0):
+            raise ValueError("GeometricSA: every row needs a positive diagonal (a cell walled in on four "
+                             "sides has no equation)")
+        prev = None if grid.cache is None else grid.cache.get("geometric")
+        if (prev is not None and prev._first is not None and not prev._spent and prev._updates < MAX_UPDATES
+                and prev._holds(jj, ii)):
+            H, W, oy, ox = prev._frame
+            mask, pos = mg.frame_mask(jj, ii, H, W, oy, ox)
+            full, pn, ps, pw, by, bx, cH, cW = prev._first
+            D, DINV, E, N = (a[:H * W] for a in prev._flat[:4])
+            coarse_rows = mg.update_level(prev._mask, mask, grid.D, grid.E, grid.N, grid.width, grid.goy, grid.gox,
+                                          H, W, oy, ox, D, DINV, E, N, by, bx, cH, cW, SA_OMEGA, full, pn, ps, pw,
+                                          0.25 * rows.size)
+            if coarse_rows >= 0:  # (else nothing was changed: build afresh)
+                self = cls.__new__(cls)
+                self.__dict__.update(prev.__dict__)
+                prev._spent = True
+                self._mask, self._pos, self._updates = mask, pos, prev._updates + 1
+                self._finish(rows.size, coarse_rows, max_coarse, update=True)
+                grid.cache["geometric"] = self
+                return self
+        self = cls.__new__(cls)
+        self._fresh(grid, jj, ii, max_coarse, margin=FRAME_MARGIN if grid.cache is not None else 0)
+        if grid.cache is not None:
+            grid.cache["geometric"] = self
+        return self
+
+    def _fresh(self, grid, jj, ii, max_coarse, *, margin):
+        from . import _multigrid as mg
+
+        # the frame: the rows' box plus the margin, inside the floor's box
+        oy, ox = max(int(jj.min()) - margin, grid.goy), max(int(ii.min()) - margin, grid.gox)
+        top, right = min(int(jj.max()) + margin, grid.goy + grid.height - 3), min(int(ii.max()) + margin,
+                                                                                  grid.gox + grid.width - 3)
+        H, W = top - oy + 3, right - ox + 3
+        frames, tables = [(H, W)], []
+        fy, fx = oy, ox
+        while H > 3 or W > 3:  # every level's frame, down to one block
+            H, W, fy, fx, by, bx = mg.block_tables(H, W, fy, fx, AGGREGATE)
+            tables.append((by, bx))
+            frames.append((H, W))
+        H, W = frames[0]
+        sizes = np.array([h * w for h, w in frames], dtype=np.int64)
+        self._frames, self._tables = frames, tables
+        self._flat = tuple(np.zeros(int(sizes.sum())) for _ in range(6))  # D, DINV, E, N, NE, NW
+        self._off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self._frame = (frames[0][0], frames[0][1], oy, ox)
+        self._mask = np.zeros(H * W, dtype=bool)
+        self._mask[(jj - oy + 1) * W + ii - ox + 1] = True
+        self._pos = ((jj - oy + 1) * W + ii - ox + 1).astype(np.int64)
+        self._updates, self._spent, self._second = 0, False, None
+        D, DINV, E, N, NE, NW = (a[:H * W] for a in self._flat)
+        mg.masked_level(self._mask, grid.D, grid.E, grid.N, grid.width, grid.goy, grid.gox, H, W, oy, ox,
+                        D, DINV, E, N)
+        if len(tables):
+            by, bx = tables[0][:2]
+            cH, cW = frames[1]
+            full, coarse_rows, pn, ps, pw = mg.coarsen(D, DINV, E, N, NE, NW, H, W, by, bx, cH, cW, SA_OMEGA)
+            self._first = (full, pn, ps, pw, by, bx, cH, cW)
+        else:
+            self._first, coarse_rows = None, 0
+        self._finish(jj.size, coarse_rows, max_coarse)
+
+    def _finish(self, n, coarse_rows, max_coarse, *, update=False):
+        """Levels 1 and up from the level-1 Galerkin product (level 2's moved like level 1's when
+        ``update``, from :attr:`_second`), the spans, the coarsest inverse."""
+        from . import _multigrid as mg
+
+        frames, tables, off = self._frames, self._tables, self._off
+        D, DINV, E, N, NE, NW = self._flat
+        sizes = [n]
+        second = None
+        if self._first is not None and n > max_coarse and coarse_rows < n:
+            full = self._first[0]
+            k = 1
+            while True:
+                s, e = off[k], off[k + 1]
+                old = None
+                if k == 1 and update and self._second is not None:
+                    old = tuple(a[s:e].copy() for a in (D, E, N, NE, NW))
+                for dst, src in zip((D, E, N, NE, NW), full):
+                    dst[s:e] = src
+                np.divide(1.0, D[s:e], out=DINV[s:e], where=D[s:e] > 0)
+                DINV[s:e][D[s:e] <= 0] = 0.0
+                sizes.append(int(coarse_rows))
+                if coarse_rows <= max_coarse or k >= len(tables):
+                    break
+                (h, w), (ch, cw) = frames[k], frames[k + 1]
+                by, bx = tables[k][:2]
+                if old is not None:
+                    full, pn, ps, pw = self._second
+                    rows_next = mg.update_coarse(*old, D[s:e], DINV[s:e], E[s:e], N[s:e], NE[s:e], NW[s:e], h, w,
+                                                 by, bx, ch, cw, SA_OMEGA, full, pn, ps, pw)
+                    second = self._second
+                else:
+                    full, rows_next, pn, ps, pw = mg.coarsen(D[s:e], DINV[s:e], E[s:e], N[s:e], NE[s:e], NW[s:e],
+                                                             h, w, by, bx, ch, cw, SA_OMEGA)
+                    if k == 1:
+                        second = (full, pn, ps, pw)
+                if rows_next >= coarse_rows:
+                    break
+                coarse_rows = rows_next
+                k += 1
+        self._second = second  # (None when level 2 was not built from this level 1)
+        L = len(sizes)
+        self.sizes = tuple(sizes)
+        Hs = np.array([f[0] for f in frames[:L]], dtype=np.int64)
+        Ws = np.array([f[1] for f in frames[:L]], dtype=np.int64)
+        offy = np.concatenate([[0], np.cumsum(Hs)]).astype(np.int64)
+        offx = np.concatenate([[0], np.cumsum(Ws)]).astype(np.int64)
+        BY = np.concatenate([t[0] for t in tables[:L - 1]] + [np.zeros(1, np.int64)])
+        BX = np.concatenate([t[1] for t in tables[:L - 1]] + [np.zeros(1, np.int64)])
+        spans = [mg.extents(D[off[k]:off[k + 1]], Hs[k], Ws[k]) for k in range(L)]
+        XLO, XHI = (np.concatenate([sp_[i] for sp_ in spans]) for i in range(2))
+        self._geometry = (L, off[:L + 1].copy(), Hs, Ws, offy, offx, BY, BX, XLO, XHI, SA_OMEGA)
+        s, e = off[L - 1], off[L]
+        cpos, dense = mg.coarsest(D[s:e], E[s:e], N[s:e], NE[s:e], NW[s:e], Hs[-1], Ws[-1])
+        self._arrays = (D, DINV, E, N, NE, NW, cpos, np.ascontiguousarray(_dense_inverse(dense)))
+        self._levels = [(Hs[k], Ws[k], D[off[k]:off[k + 1]], E[off[k]:off[k + 1]], N[off[k]:off[k + 1]],
+                         NE[off[k]:off[k + 1]], NW[off[k]:off[k + 1]]) for k in range(L)]
+
+    def _holds(self, jj, ii):
+        H, W, oy, ox = self._frame
+        return bool(jj.min() >= oy and ii.min() >= ox and jj.max() <= oy + H - 3 and ii.max() <= ox + W - 3)
+
+    def _build(self, H, W, oy, ox, pos, D, E, N, *, max_coarse):
+        from . import _multigrid as mg
+
+        self._pos = pos
+        self._spent, self._updates = False, 0
+        levels = [(H, W, D, E, N, np.zeros_like(D), np.zeros_like(D))]
+        tables = []
+        sizes = [pos.size]
+        while sizes[-1] > max_coarse:
+            H, W, D, E, N, NE, NW = levels[-1]
+            cH, cW, oy, ox, by, bx = mg.block_tables(H, W, oy, ox, AGGREGATE)
+            dinv = np.divide(1.0, D, out=np.zeros_like(D), where=D > 0)
+            full, rows, *_ = mg.coarsen(D, dinv, E, N, NE, NW, H, W, by, bx, cH, cW, SA_OMEGA)
+            if rows >= sizes[-1]:
                 break
-            agg = (np.cumsum(used) - 1)[key]
-            P0 = sp.csr_matrix((np.ones(n), agg, np.arange(n + 1)), shape=(n, blocks.size))
-            AP0 = (A @ P0).tocsr()
-            AP0.data *= np.repeat(SA_OMEGA / A.diagonal(), np.diff(AP0.indptr))
-            P = (P0 - AP0).tocsr()
-            P.eliminate_zeros()
-            alive = np.bincount(P.indices, minlength=blocks.size) > 0
-            if not alive.all():  # (at omega = 1 an aggregate of one cell without neighbours would vanish)
-                P, blocks = P[:, alive].tocsr(), blocks[alive]
-            R = P.T.tocsr()
-            self.levels.append((A, P, R))
-            A = (R @ (A @ P)).tocsr()
-            jj, ii = np.divmod(blocks, width)
-        self.coarse = A
-        self._lu = self._pinv = None
-        if A.shape[0]:
-            try:
-                self._lu = splu(A.tocsc())
-            except RuntimeError:  # singular coarsest operator (dependent prolongation columns): least squares
-                self._pinv = np.linalg.pinv(A.toarray())
+            tables.append((by, bx))
+            levels.append((cH, cW, full[0].copy(), full[1].copy(), full[2].copy(), full[3].copy(), full[4].copy()))
+            sizes.append(int(rows))
+        self.sizes = tuple(sizes)
+        H, W = (np.array([lev[i] for lev in levels], dtype=np.int64) for i in range(2))
+        offsets = lambda v: np.concatenate([[0], np.cumsum(v)]).astype(np.int64)  # noqa: E731
+        BY = np.concatenate([t[0] for t in tables] + [np.zeros(1, np.int64)])
+        BX = np.concatenate([t[1] for t in tables] + [np.zeros(1, np.int64)])
+        spans = [mg.extents(lev[2], lev[0], lev[1]) for lev in levels]
+        XLO, XHI = (np.concatenate([sp_[i] for sp_ in spans]) for i in range(2))
+        self._geometry = (len(levels), offsets(H * W), H, W, offsets(H), offsets(W), BY, BX, XLO, XHI, SA_OMEGA)
+        D, E, N, NE, NW = (np.concatenate([lev[i] for lev in levels]) for i in range(2, 7))
+        DINV = np.divide(1.0, D, out=np.zeros_like(D), where=D > 0)
+        cpos, dense = mg.coarsest(*levels[-1][2:], levels[-1][0], levels[-1][1])
+        cinv = np.ascontiguousarray(_dense_inverse(dense))
+        self._arrays = (D, DINV, E, N, NE, NW, cpos, cinv)
+        self._levels = levels
 
-    def __call__(self, b):
-        return self._cycle(0, b)
+    def _check(self):
+        if self._spent:
+            raise RuntimeError("this GeometricSA has moved to another set of rows (from_stencil reuses it)")
 
-    def _coarse_solve(self, b):
-        if self._lu is not None:
-            return self._lu.solve(b)
-        return self._pinv @ b if self._pinv is not None else b.copy()
+    def __call__(self, r):
+        """One V-cycle applied to the residual ``r``."""
+        from . import _multigrid as mg
 
-    def _cycle(self, k, b):
-        from pyamg.amg_core import gauss_seidel
+        self._check()
+        return mg.vcycle(*self._geometry, *self._arrays, self._pos, np.ascontiguousarray(r, dtype=float))
 
-        if k == len(self.levels):
-            return self._coarse_solve(b)
-        A, P, R = self.levels[k]
-        n = A.shape[0]
-        x = np.zeros(n)
-        gauss_seidel(A.indptr, A.indices, A.data, x, b, 0, n, 1)
-        x += P @ self._cycle(k + 1, R @ (b - A @ x))
-        gauss_seidel(A.indptr, A.indices, A.data, x, b, n - 1, -1, -1)
-        return x
+    def solve(self, b, x0=None, *, atol, maxiter=200):
+        """CG on the finest operator preconditioned by this V-cycle, to ``max|b - M x| <= atol``.
+
+        Returns ``(x, iterations)`` like :func:`pcg`; a residual that stops
+        being finite raises ``FloatingPointError``.
+        """
+        from . import _multigrid as mg
+
+        self._check()
+        x = np.zeros(self.sizes[0]) if x0 is None else np.array(x0, dtype=float)
+        its = mg.pcg(*self._geometry, *self._arrays, self._pos,
+                     np.ascontiguousarray(b, dtype=float), x, float(atol), int(maxiter))
+        if its < 0:
+            raise FloatingPointError("GeometricSA.solve: the CG residual is not finite")
+        return x, its
 
     @property
     def operator_complexity(self):
-        return (sum(A.nnz for A, _, _ in self.levels) + self.coarse.nnz) / max(
-            (self.levels[0][0] if self.levels else self.coarse).nnz, 1)
+        """Stored couplings of all levels over those of the finest."""
+        nnz = [np.count_nonzero(lev[2]) + 2 * sum(np.count_nonzero(lev[i]) for i in range(3, 7))
+               for lev in self._levels]
+        return float(sum(nnz) / max(nnz[0], 1))
+
+
+def _dense_inverse(A):
+    """Inverse of the (small, symmetric) coarsest operator; its pseudo-inverse if it is singular."""
+    from scipy.linalg import LinAlgError, cho_factor, cho_solve
+
+    if A.shape[0] == 0:
+        return A.copy()
+    try:
+        factor = cho_factor(A)
+        pivots = np.abs(np.diag(factor[0]))
+        if pivots.min() > 1e-7 * pivots.max():  # (a tiny pivot: numerically singular)
+            return cho_solve(factor, np.eye(A.shape[0]))
+    except LinAlgError:
+        pass
+    return np.linalg.pinv(A)
 
 
 #: rows at or below which the inner solves are direct (a square room to a door, one solve to 1e-11:
@@ -524,6 +780,30 @@ def _pin_closed(active, c, closed):
     return active
 
 
+class PrincipalSubmatrix:
+    """``M[idx][:, idx]``, extracted on first use (an inner solver that reads the operator off
+    :attr:`LCPProblem.grid` never pays for it); otherwise it behaves as the CSR matrix."""
+
+    def __init__(self, M, idx):
+        self._M, self._idx = M, idx
+        self.shape = (idx.size, idx.size)
+
+    @cached_property
+    def csr(self) -> sp.csr_matrix:
+        return self._M[self._idx][:, self._idx].tocsr()
+
+    def tocsr(self):
+        return self.csr
+
+    def __matmul__(self, x):
+        return self.csr @ x
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self.csr, name)
+
+
 def _solve_on(M, c, active, inner, z_guess, atol, context):
     z = np.zeros(c.size)
     idx = np.flatnonzero(active)
@@ -533,7 +813,7 @@ def _solve_on(M, c, active, inner, z_guess, atol, context):
         if cached is not None and np.array_equal(cached[0], idx):
             sub = cached[1]  # the tight solve after a loose one on the same set
         else:
-            sub = M[idx][:, idx]
+            sub = PrincipalSubmatrix(M, idx)
             context["sub"] = (idx, sub)
         x0 = None if z_guess is None else z_guess[idx]
         z[idx], its = inner(sub, -c[idx], x0, rows=idx, atol=atol, context=context)
@@ -553,6 +833,10 @@ def predict(problem: LCPProblem, z0, *, sweeps=2, width=2):
     if problem.red is None or sweeps <= 0:
         return z0
     z = np.maximum(z0, 0.0)
+    if c.size > AMG_ROWS:  # the same sweeps, compiled
+        from . import _kernels
+
+        return _kernels.predict_sweeps(M.indptr, M.indices, M.data, c, z, problem.red, problem.tol, width, sweeps)
     act = (z > 0).astype(float)
     adj = problem.adjacency
     if adj is None:
@@ -614,6 +898,8 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
     history = []
     seen = set()
     context = {} if problem.coords is None else {"coords": problem.coords}
+    if problem.grid is not None:
+        context["grid"] = problem.grid
     loose = inner_rtol > 0
     converged = False
     it = 0

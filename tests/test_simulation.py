@@ -216,6 +216,32 @@ def test_the_projection_on_a_working_set_is_the_projection_on_the_floor(monkeypa
     np.testing.assert_allclose(sim.p, ref.p, rtol=0, atol=1e-8 * max(1.0, ref.p.max()))
 
 
+def test_moved_hierarchies_give_the_projection_of_fresh_ones(monkeypatch):
+    # the room at 10 cm with the multigrid path from 60 rows on: its hierarchy follows the packed
+    # zone from step to step (moved in place, CongestionOperator.stencil's cache) or is built afresh
+    sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.1", "run.t_end=4"])
+    monkeypatch.setattr(cg, "AMG_ROWS", 60)
+    moves = []
+    real = cg.GeometricSA.from_stencil.__func__
+
+    def spy(cls, grid, rows, **k):
+        h = real(cls, grid, rows, **k)
+        moves.append(h._updates)
+        return h
+
+    monkeypatch.setattr(cg.GeometricSA, "from_stencil", classmethod(spy))
+    sim = Simulation(sc)
+    sim.advance_to(4.0)
+    assert sum(m > 0 for m in moves) > 0.5 * len(moves) > 20
+    monkeypatch.setattr(cg, "MAX_UPDATES", 0)  # always afresh
+    moves.clear()
+    ref = Simulation(sc)
+    ref.advance_to(4.0)
+    assert moves and not any(moves)
+    np.testing.assert_allclose(sim.rho, ref.rho, rtol=0, atol=1e-9 * sim.rho_max)
+    np.testing.assert_allclose(sim.p, ref.p, rtol=0, atol=1e-8 * max(1.0, ref.p.max()))
+
+
 def test_blas_runs_on_one_thread_inside_the_projection_only():
     from threadpoolctl import threadpool_info
 
@@ -239,3 +265,19 @@ def test_blas_runs_on_one_thread_inside_the_projection_only():
             sim.step()  # the user's own loop, not run()
         assert blas_threads() == {2}
     assert seen[0] == {1}
+
+
+def test_state_and_restore_carry_the_moved_hierarchy(monkeypatch):
+    # above AMG_ROWS the projection moves the floor's last hierarchy: a restored run must move the
+    # same one to continue bit for bit
+    sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.1", "run.t_end=3"])
+    monkeypatch.setattr(cg, "AMG_ROWS", 60)
+    ref = Simulation(sc)
+    ref.advance_to(2.0)
+    saved = ref.state()
+    assert "geometric" in saved["lcp_cache"]
+    ref.advance_to(3.0)
+    again = Simulation(sc)
+    again.restore(saved)
+    again.advance_to(3.0)
+    assert np.array_equal(again.rho, ref.rho) and np.array_equal(again.p, ref.p)
