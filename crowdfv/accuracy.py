@@ -25,10 +25,11 @@ import numpy as np
 from . import verification as ref
 from .scene import PRESETS, load_scene
 from .simulation import Simulation, single_threaded_blas
+from ._paths import repo_root
 
 __all__ = ["pareto_front", "measure", "CONFIGS", "bench_accuracy", "ACCURACY_COLUMNS"]
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = repo_root()
 ACCURACY_COLUMNS = ("scene", "scheme", "limiter", "cells_across", "cell", "cfl", "steps", "seconds", "error",
                     "pareto")
 

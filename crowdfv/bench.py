@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import copy
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -18,10 +17,11 @@ from . import congestion as cg
 from .scene import load_scene
 from .simulation import Simulation, single_threaded_blas
 from .transport import upwind
+from ._paths import repo_root
 
 __all__ = ["bench_step", "hall_scene", "congested_state"]
 
-HALL = Path(__file__).resolve().parent.parent / "examples" / "hall.toml"
+HALL = repo_root() / "examples" / "hall.toml"
 
 
 def hall_scene(n, path=HALL):
@@ -104,7 +104,7 @@ def bench_memory(*, n=2000, steps=5, out=print):
     return row
 
 
-ROOM = Path(__file__).resolve().parent.parent / "examples" / "room.toml"
+ROOM = repo_root() / "examples" / "room.toml"
 
 
 def bench_longrun(*, steps=10_000, cell=0.2, out=print):

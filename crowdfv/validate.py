@@ -58,6 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from .scene import SceneError, load_scene
+from ._paths import repo_root
 
 __all__ = [
     "DATA_FILE", "default_data_path", "read_kretz", "fit_capacity", "crossing_time", "steady_flow", "peak_flow",
@@ -66,7 +67,7 @@ __all__ = [
     "write_standard", "KRETZ_COLUMNS", "STANDARD_COLUMNS", "FLOW_WINDOW",
 ]
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = repo_root()
 #: the bottleneck scene template of ``crowdfv validate kretz``
 BOTTLENECK_TOML = ROOT / "examples" / "validation" / "bottleneck.toml"
 #: the scenes of ``crowdfv validate standard``

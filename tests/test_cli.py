@@ -174,3 +174,13 @@ def test_bench_perf_command_at_a_small_size(capsys):
     for r in rows:
         assert r["packed_percent"] > 5 and r["active_set_its"] >= 1 and r["peak_rss_mb"] > 0
         assert r["kernel_ms"] > 0 and r["upwind_kernel_ms"] > 0
+
+
+def test_scenes_are_found_from_a_checkout_without_an_editable_install(tmp_path, monkeypatch):
+    from crowdfv import _paths
+
+    monkeypatch.setattr(_paths, "__file__", str(tmp_path / "site-packages" / "crowdfv" / "_paths.py"))
+    monkeypatch.chdir(tmp_path)
+    assert _paths.repo_root() == tmp_path / "site-packages"  # no examples/ anywhere: the package's parent
+    (tmp_path / "examples").mkdir()
+    assert _paths.repo_root() == tmp_path  # a checkout's examples/, from its folder

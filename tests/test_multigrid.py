@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from crowdfv import _kernels, _multigrid as mg
+from crowdfv import _kernels
 from crowdfv import congestion as cg
 from crowdfv.grid import Grid
 

@@ -1,6 +1,5 @@
 """Invariants of whole runs: mass, bounds, pressure sign and support, components, failures."""
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -8,7 +7,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from crowdfv import congestion as cg
-from crowdfv.fronts import PACKED_FRACTION
 from crowdfv.scene import SceneError, load_scene, parse_scene
 from crowdfv.simulation import Simulation, SolverError, simulate
 from tests.conftest import make_scene
