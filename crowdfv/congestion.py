@@ -444,17 +444,17 @@ def _amg_hierarchy(M):
 def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
     """CG preconditioned by an AMG V-cycle, warm-started from ``x0``, to ``max|b - M x| <= atol``.
 
-    The hierarchy is :class:`GeometricSA` when the LCP knows the grid position
-    of its rows (``context["coords"]``, set by :func:`active_set` from
-    :attr:`LCPProblem.coords`), else pyamg's Ruge-Stuben (every connection
-    strong: the operator is a graph Laplacian, all its off-diagonal entries
-    are -1; direct interpolation; one forward Gauss-Seidel sweep before the
-    coarse correction and one backward after, a symmetric V-cycle).
-    The hierarchy is kept in ``context`` and reused by the next solve of the
-    same LCP on the same rows (the tight solve after a loose one). A set that
-    changed by even a few rows gets a new hierarchy: with the old one (a Jacobi
-    step on the new rows) CG needs 11-12 iterations instead of 8-9 for the
-    tight solve, which costs more than the setup (``crowdfv bench perf``, 10^6 cells).
+    The hierarchy is :class:`GeometricSA`: read off the floor's stencil (and
+    moved from the floor's last one) when the LCP carries it
+    (``context["grid"]``, from :attr:`LCPProblem.grid`), built from ``M`` when
+    only the rows' grid positions are known (``context["coords"]``), else
+    pyamg's Ruge-Stuben (every connection strong: the operator is a graph
+    Laplacian; direct interpolation; one forward Gauss-Seidel sweep before the
+    coarse correction and one backward after, a symmetric V-cycle). It is kept
+    in ``context`` for the next solve of the same LCP on the same rows (the
+    tight solve after a loose one). A set that changed gets an exact hierarchy
+    of its own: an old one with a Jacobi step on the new rows, or with stale
+    coarse levels, cost 2-3 more CG iterations than a move (10^6 cells).
     """
     if M.shape[0] == 0:
         return np.zeros(0), 0
