@@ -539,9 +539,10 @@ class GeometricSA:
 
         With ``grid.cache``, the last hierarchy built on the floor is the starting point: if
         its frame holds the rows, it moves to them in place (the old one is then spent): only
-        the level-1 couplings next to rows whose stencil changed are recomputed
-        (:func:`crowdfv._multigrid.update_level`), the levels above are rebuilt (they are
-        small). The result equals a fresh build up to round-off. The frame is the rows'
+        the level-1 and level-2 couplings next to rows whose stencil changed are recomputed
+        (:func:`crowdfv._multigrid.update_level`, :func:`crowdfv._multigrid.update_coarse`),
+        the levels above are rebuilt (they are small). The result equals a fresh build up to
+        round-off. The frame is the rows'
         bounding box plus :data:`FRAME_MARGIN` cells; after :data:`MAX_UPDATES` moves, or
         when the stencil of more than a quarter of the rows changed, it is built afresh.
         """
