@@ -310,11 +310,12 @@ class CongestionOperator:
         M = self.L
         if rows.size < self.n:
             st = self.stencil if rows.size > AMG_ROWS else None
-            if st is not None and np.all(np.diff(st.pos[rows]) > 0):  # rows in grid order: read off the stencil
+            pos = None if st is None else st.pos[rows]
+            if st is not None and np.all(np.diff(pos) > 0):  # rows in grid order: read off the stencil
                 from . import _kernels
 
-                indptr, indices, data = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos[rows], st.jj[rows],
-                                                         st.ii[rows])
+                indptr, indices, data = _kernels.principal_csr(st.D, st.E, st.N, st.width, pos, st.jj[rows],
+                                                               st.ii[rows])
                 M = sp.csr_matrix((data, indices, indptr), shape=(rows.size, rows.size))
             else:
                 M = self.L[rows][:, rows]
@@ -526,11 +527,13 @@ class GeometricSA:
         A = M.tocsr()
         A.sum_duplicates()
         jj, ii = np.asarray(jj, dtype=np.int64), np.asarray(ii, dtype=np.int64)
-        *fine, ok = mg.fine_level(A.indptr, A.indices, A.data, jj, ii)
-        if not ok or not np.all(fine[5][fine[4]] > 0):
+        H, W, oy, ox, pos, D, E, N, ok = mg.fine_level(A.indptr, A.indices, A.data, jj, ii)
+        if not ok or not np.all(D[pos] > 0):
             raise ValueError("GeometricSA: the operator must be a symmetric 5-point stencil on the grid "
                              "positions (jj, ii) of its rows, with a positive diagonal")
-        self._build(*fine, max_coarse=max_coarse)
+        own = GridStencil(D=D, E=E, N=N, width=int(W), pos=pos, jj=jj, ii=ii, height=int(H), goy=int(oy),
+                          gox=int(ox))  # M's own stencil, on its rows' box
+        self._fresh(own, jj, ii, max_coarse, margin=0)
 
     @classmethod
     def from_stencil(cls, grid: "GridStencil", rows, *, max_coarse=MAX_COARSE) -> "GeometricSA":
@@ -596,14 +599,12 @@ class GeometricSA:
         self._flat = tuple(np.zeros(int(sizes.sum())) for _ in range(6))  # D, DINV, E, N, NE, NW
         self._off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
         self._frame = (frames[0][0], frames[0][1], oy, ox)
-        self._mask = np.zeros(H * W, dtype=bool)
-        self._mask[(jj - oy + 1) * W + ii - ox + 1] = True
-        self._pos = ((jj - oy + 1) * W + ii - ox + 1).astype(np.int64)
+        self._mask, self._pos = mg.frame_mask(jj, ii, H, W, oy, ox)
         self._updates, self._spent, self._second = 0, False, None
         D, DINV, E, N, NE, NW = (a[:H * W] for a in self._flat)
         mg.masked_level(self._mask, grid.D, grid.E, grid.N, grid.width, grid.goy, grid.gox, H, W, oy, ox,
                         D, DINV, E, N)
-        if len(tables):
+        if len(tables) and jj.size > max_coarse:
             by, bx = tables[0][:2]
             cH, cW = frames[1]
             full, coarse_rows, pn, ps, pw = mg.coarsen(D, DINV, E, N, NE, NW, H, W, by, bx, cH, cW, SA_OMEGA)
@@ -673,39 +674,6 @@ class GeometricSA:
     def _holds(self, jj, ii):
         H, W, oy, ox = self._frame
         return bool(jj.min() >= oy and ii.min() >= ox and jj.max() <= oy + H - 3 and ii.max() <= ox + W - 3)
-
-    def _build(self, H, W, oy, ox, pos, D, E, N, *, max_coarse):
-        from . import _multigrid as mg
-
-        self._pos = pos
-        self._spent, self._updates = False, 0
-        levels = [(H, W, D, E, N, np.zeros_like(D), np.zeros_like(D))]
-        tables = []
-        sizes = [pos.size]
-        while sizes[-1] > max_coarse:
-            H, W, D, E, N, NE, NW = levels[-1]
-            cH, cW, oy, ox, by, bx = mg.block_tables(H, W, oy, ox, AGGREGATE)
-            dinv = np.divide(1.0, D, out=np.zeros_like(D), where=D > 0)
-            full, rows, *_ = mg.coarsen(D, dinv, E, N, NE, NW, H, W, by, bx, cH, cW, SA_OMEGA)
-            if rows >= sizes[-1]:
-                break
-            tables.append((by, bx))
-            levels.append((cH, cW, full[0].copy(), full[1].copy(), full[2].copy(), full[3].copy(), full[4].copy()))
-            sizes.append(int(rows))
-        self.sizes = tuple(sizes)
-        H, W = (np.array([lev[i] for lev in levels], dtype=np.int64) for i in range(2))
-        offsets = lambda v: np.concatenate([[0], np.cumsum(v)]).astype(np.int64)  # noqa: E731
-        BY = np.concatenate([t[0] for t in tables] + [np.zeros(1, np.int64)])
-        BX = np.concatenate([t[1] for t in tables] + [np.zeros(1, np.int64)])
-        spans = [mg.extents(lev[2], lev[0], lev[1]) for lev in levels]
-        XLO, XHI = (np.concatenate([sp_[i] for sp_ in spans]) for i in range(2))
-        self._geometry = (len(levels), offsets(H * W), H, W, offsets(H), offsets(W), BY, BX, XLO, XHI, SA_OMEGA)
-        D, E, N, NE, NW = (np.concatenate([lev[i] for lev in levels]) for i in range(2, 7))
-        DINV = np.divide(1.0, D, out=np.zeros_like(D), where=D > 0)
-        cpos, dense = mg.coarsest(*levels[-1][2:], levels[-1][0], levels[-1][1])
-        cinv = np.ascontiguousarray(_dense_inverse(dense))
-        self._arrays = (D, DINV, E, N, NE, NW, cpos, cinv)
-        self._levels = levels
 
     def _check(self):
         if self._spent:
