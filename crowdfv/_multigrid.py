@@ -285,45 +285,67 @@ def masked_level(mask, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N):
 
 
 @njit(cache=True)
-def update_level(old, new, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N, by, bx, cH, cW, omega,
+def mask_changes(old, new):
+    """The positions where the masks ``old`` and ``new`` differ, in frame order."""
+    n = 0
+    for p in range(old.size):
+        n += old[p] != new[p]
+    out = np.empty(n, np.int64)
+    k = 0
+    for p in range(old.size):
+        if old[p] != new[p]:
+            out[k] = p
+            k += 1
+    return out
+
+
+@njit(cache=True, inline="always")
+def _interior(p, H, W):
+    y = p // W
+    x = p - y * W
+    return 1 <= y <= H - 2 and 1 <= x <= W - 2
+
+
+@njit(cache=True)
+def _around(seeds, H, W, reach, mark):
+    """The interior positions within the ``reach`` box (1: 3 x 3, 0: the 5-point cross) of the
+    positions ``seeds``, each once, in frame order (``mark``: a False frame mask, left set)."""
+    out = np.empty(9 * seeds.size, np.int64)
+    m = 0
+    for d in seeds:
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                if reach == 0 and dy != 0 and dx != 0:
+                    continue
+                q = d + dy * W + dx
+                if 0 <= q < H * W and not mark[q] and _interior(q, H, W):
+                    mark[q] = True
+                    out[m] = q
+                    m += 1
+    return np.sort(out[:m])
+
+
+@njit(cache=True)
+def update_level(old, new, diff, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N, by, bx, cH, cW, omega,
                  full, pn, ps, pw, limit):
     """Move level 0 (``D, DINV, E, N``) and the level-1 Galerkin product (``full``, with the
-    prolongation ``pn, ps, pw``) from the rows of mask ``old`` to those of ``new``, in place.
+    prolongation ``pn, ps, pw``) from the rows of mask ``old`` to those of ``new``, in place;
+    ``diff``: the positions where the masks differ (:func:`mask_changes`).
 
     Only rows whose stencil changed get a new prolongation row, only rows next to them a new
     share of ``full`` (the old share out, read off ``old``; the new one in), and a block left
-    without rows is set to exactly 0 with every coupling to it. Returns the coarse rows, or
-    -1 (and changes nothing) if more than ``limit`` rows changed.
+    without rows is set to exactly 0 with every coupling to it. The work is proportional to
+    the changed rows, not to the frame. Returns the coarse rows, or -1 (and changes nothing)
+    if more than ``limit`` rows changed.
     """
     comb, pairs_n, pairs_t, pairs_u = _tables()
     HW = H * W
-    changed = np.zeros(HW, np.bool_)
-    todo = np.zeros(HW, np.bool_)
-    count = 0
-    for y in range(1, H - 1):
-        for x in range(1, W - 1):
-            p = y * W + x
-            if (old[p] != new[p] or old[p + 1] != new[p + 1] or old[p - 1] != new[p - 1]
-                    or old[p + W] != new[p + W] or old[p - W] != new[p - W]):
-                changed[p] = True
-                count += 1
+    clist = _around(diff, H, W, 0, np.zeros(HW, np.bool_))  # rows whose 5-point stencil changed
+    count = clist.size
     if count > limit:
         return -1
-    clist = np.empty(count, np.int64)
-    k = 0
-    for p in range(HW):
-        if changed[p]:
-            clist[k] = p
-            k += 1
-            for dy in range(-1, 2):
-                for dx in range(-1, 2):
-                    todo[p + dy * W + dx] = True
-    tlist = np.empty(9 * count, np.int64)
-    nt = 0
-    for p in range(HW):  # (in frame order, like a full pass)
-        if todo[p] and p // W >= 1 and p // W <= H - 2 and p % W >= 1 and p % W <= W - 2:
-            tlist[nt] = p
-            nt += 1
+    tlist = _around(clist, H, W, 1, np.zeros(HW, np.bool_))  # rows whose share of full changes
+    nt = tlist.size
     a = np.zeros(9)
     w = np.zeros(9)
     ap = np.zeros(9)
@@ -354,20 +376,30 @@ def update_level(old, new, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N
     for t in range(count):
         p = clist[t]
         if old[p] and not new[p]:
-            y0, x0 = p // W, p % W
-            cy, cx = by[y0], bx[x0]
-            filled = False
-            for y in range(max(y0 - 2, 1), min(y0 + 3, H - 1)):
-                for x in range(max(x0 - 2, 1), min(x0 + 3, W - 1)):
-                    if by[y] == cy and bx[x] == cx and new[y * W + x]:
-                        filled = True
-            if not filled:
-                c = cy * cW + cx
-                full[0, c] = full[1, c] = full[2, c] = full[3, c] = full[4, c] = 0.0
-                full[1, c - 1] = 0.0
-                full[2, c - cW] = 0.0
-                full[3, c - cW - 1] = 0.0
-                full[4, c - cW + 1] = 0.0
+            _clear_if_empty(new, p, H, W, by, bx, cW, full)
+    return _coarse_rows(full, cH, cW)
+
+
+@njit(cache=True, inline="always")
+def _clear_if_empty(has, p, H, W, by, bx, cW, full):
+    """Set the coarse row of ``p``'s block (and every coupling to it) to exactly 0 if no position
+    of the block is in ``has`` (a mask, or an array whose positive entries are the rows)."""
+    y0, x0 = p // W, p % W
+    cy, cx = by[y0], bx[x0]
+    for y in range(max(y0 - 2, 1), min(y0 + 3, H - 1)):
+        for x in range(max(x0 - 2, 1), min(x0 + 3, W - 1)):
+            if by[y] == cy and bx[x] == cx and has[y * W + x] > 0:
+                return
+    c = cy * cW + cx
+    full[0, c] = full[1, c] = full[2, c] = full[3, c] = full[4, c] = 0.0
+    full[1, c - 1] = 0.0
+    full[2, c - cW] = 0.0
+    full[3, c - cW - 1] = 0.0
+    full[4, c - cW + 1] = 0.0
+
+
+@njit(cache=True)
+def _coarse_rows(full, cH, cW):
     rows = 0
     for c in range(cW, cH * cW - cW):
         if full[0, c] > 0.0:
@@ -393,6 +425,60 @@ def extents(D, H, W):
             lo[y] = first
             hi[y] = last
     return lo, hi
+
+
+@njit(cache=True)
+def update_extents(D, W, lo, hi, diff):
+    """:func:`extents` in place after the rows at the positions ``diff`` came or went (``D > 0``:
+    a row): a row that came widens its frame row's span, one that left an end rescans it."""
+    for p in diff:
+        y, x = p // W, p % W
+        if D[p] > 0.0:
+            if lo[y] > hi[y]:
+                lo[y] = hi[y] = x
+            else:
+                lo[y] = min(lo[y], x)
+                hi[y] = max(hi[y], x)
+        elif lo[y] <= x <= hi[y] and (x == lo[y] or x == hi[y]):
+            first = -1
+            last = -1
+            for i in range(lo[y], hi[y] + 1):
+                if D[y * W + i] > 0.0:
+                    if first < 0:
+                        first = i
+                    last = i
+            if first > 0:
+                lo[y] = first
+                hi[y] = last
+            else:
+                lo[y] = 1
+                hi[y] = 0
+
+
+@njit(cache=True)
+def frame_rows(DG, gpos, gjj, gii, rows, H, W, oy, ox, check):
+    """The frame mask and frame positions of ``rows`` (of a stencil with diagonal ``DG``, padded
+    positions ``gpos`` and grid positions ``gjj, gii``) in the frame ``H x W`` at ``oy, ox``.
+
+    Returns ``(diagonal, inside, mask, pos)``: ``diagonal`` False if ``check`` and a row has no
+    positive diagonal, ``inside`` False if a row lies outside the frame's interior (then ``mask`` and
+    ``pos`` are incomplete).
+    """
+    mask = np.zeros(H * W, np.bool_)
+    pos = np.empty(rows.size, np.int64)
+    diagonal = True
+    inside = True
+    for k in range(rows.size):
+        r = rows[k]
+        if check:
+            diagonal &= DG[gpos[r]] > 0.0
+        y, x = gjj[r] - oy + 1, gii[r] - ox + 1
+        if 1 <= y <= H - 2 and 1 <= x <= W - 2:
+            pos[k] = y * W + x
+            mask[pos[k]] = True
+        else:
+            inside = False
+    return diagonal, inside, mask, pos
 
 
 @njit(cache=True, inline="always")
@@ -670,59 +756,49 @@ def update_coarse(D0, E0, N0, NE0, NW0, D1, DINV1, E1, N1, NE1, NW1, H, W, by, b
     to them, exact zeros for blocks left without rows. Returns the coarse rows."""
     comb, pairs_n, pairs_t, pairs_u = _tables()
     HW = H * W
-    changed = np.zeros(HW, np.bool_)
-    todo = np.zeros(HW, np.bool_)
+    # the rows whose stencil reads an entry that changed, then those whose stencil did change
+    ne = 0
+    for q in range(HW):
+        ne += D0[q] != D1[q] or E0[q] != E1[q] or N0[q] != N1[q] or NE0[q] != NE1[q] or NW0[q] != NW1[q]
+    entries = np.empty(ne, np.int64)
+    k = 0
+    for q in range(HW):
+        if D0[q] != D1[q] or E0[q] != E1[q] or N0[q] != N1[q] or NE0[q] != NE1[q] or NW0[q] != NW1[q]:
+            entries[k] = q
+            k += 1
+    near = _around(entries, H, W, 1, np.zeros(HW, np.bool_))
     a0 = np.zeros(9)
     a1 = np.zeros(9)
-    for y in range(1, H - 1):
-        for x in range(1, W - 1):
-            p = y * W + x
-            _stencil_row(D0, E0, N0, NE0, NW0, p, W, a0)
-            _stencil_row(D1, E1, N1, NE1, NW1, p, W, a1)
-            for q in range(9):
-                if a0[q] != a1[q]:
-                    changed[p] = True
-            if changed[p]:
-                for dy in range(-1, 2):
-                    for dx in range(-1, 2):
-                        todo[p + dy * W + dx] = True
+    clist = np.empty(near.size, np.int64)
+    count = 0
+    for p in near:
+        _stencil_row(D0, E0, N0, NE0, NW0, p, W, a0)
+        _stencil_row(D1, E1, N1, NE1, NW1, p, W, a1)
+        for q in range(9):
+            if a0[q] != a1[q]:
+                clist[count] = p
+                count += 1
+                break
+    clist = clist[:count]
+    tlist = _around(clist, H, W, 1, np.zeros(HW, np.bool_))
     w = np.zeros(9)
     ap = np.zeros(9)
-    for y in range(1, H - 1):
-        for x in range(1, W - 1):
-            p = y * W + x
-            if todo[p] and D0[p] > 0.0:
-                _stencil_row(D0, E0, N0, NE0, NW0, p, W, a0)
-                _galerkin_share(a0, p, y, x, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, ap, -1.0,
-                                full)
-    for y in range(1, H - 1):
-        for x in range(1, W - 1):
-            p = y * W + x
-            if changed[p]:
-                _prolongation_row(D1, DINV1, E1, N1, NE1, NW1, p, y, x, W, by, bx, omega, a1, w, pn, ps, pw)
-    for y in range(1, H - 1):
-        for x in range(1, W - 1):
-            p = y * W + x
-            if todo[p] and D1[p] > 0.0:
-                _stencil_row(D1, E1, N1, NE1, NW1, p, W, a1)
-                _galerkin_share(a1, p, y, x, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, ap, 1.0,
-                                full)
-    filled = np.zeros(cH * cW, np.int64)
-    for y in range(1, H - 1):
-        for x in range(1, W - 1):
-            if D1[y * W + x] > 0.0:
-                filled[by[y] * cW + bx[x]] += 1
-    rows = 0
-    for c in range(cW, cH * cW - cW):
-        if filled[c] == 0:
-            full[0, c] = full[1, c] = full[2, c] = full[3, c] = full[4, c] = 0.0
-            full[1, c - 1] = 0.0
-            full[2, c - cW] = 0.0
-            full[3, c - cW - 1] = 0.0
-            full[4, c - cW + 1] = 0.0
-        else:
-            rows += 1
-    return rows
+    for p in tlist:
+        if D0[p] > 0.0:
+            _stencil_row(D0, E0, N0, NE0, NW0, p, W, a0)
+            _galerkin_share(a0, p, p // W, p % W, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, ap,
+                            -1.0, full)
+    for p in clist:
+        _prolongation_row(D1, DINV1, E1, N1, NE1, NW1, p, p // W, p % W, W, by, bx, omega, a1, w, pn, ps, pw)
+    for p in tlist:
+        if D1[p] > 0.0:
+            _stencil_row(D1, E1, N1, NE1, NW1, p, W, a1)
+            _galerkin_share(a1, p, p // W, p % W, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u, ap, 1.0,
+                            full)
+    for p in clist:
+        if D0[p] > 0.0 and not D1[p] > 0.0:
+            _clear_if_empty(D1, p, H, W, by, bx, cW, full)
+    return _coarse_rows(full, cH, cW)
 
 
 @njit(cache=True)

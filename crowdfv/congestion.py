@@ -121,6 +121,8 @@ class GridStencil:
     #: shared by every problem of one floor: the last hierarchy built on it (see
     #: :meth:`GeometricSA.from_stencil`), ``None`` for no reuse
     cache: dict | None = None
+    #: every row of the floor has a positive diagonal (then no set of its rows needs the check)
+    equations: bool = False
 
     def rows(self, rows) -> "GridStencil":
         """The same stencil for the problem on ``rows`` (of this one)."""
@@ -273,7 +275,7 @@ class CongestionOperator:
         if not ok:  # (cannot happen: L couples face neighbours only, symmetrically)
             raise RuntimeError("the congestion operator is not a symmetric 5-point stencil")
         return GridStencil(D=D, E=E, N=N, width=int(W), pos=pos, jj=jj, ii=ii, goy=int(oy), gox=int(ox),
-                           height=int(H), cache={})
+                           height=int(H), cache={}, equations=bool(np.all(D[pos] > 0)))
 
     @cached_property
     def degree(self):
@@ -478,6 +480,8 @@ def amg_inner(M, b, x0=None, *, rows=None, atol=1e-13, context=None):
     return pcg(M, b, x0, precondition, atol=atol)
 
 
+_NO_EQUATION = ("GeometricSA: every row needs a positive diagonal (a cell walled in on four sides has no "
+                "equation)")
 #: aggregates of the geometric smoothed aggregation: blocks of AGGREGATE x AGGREGATE cells
 AGGREGATE = 3
 #: damping of the Jacobi smoothing of the tentative prolongation (``crowdfv bench perf``'s
@@ -551,28 +555,32 @@ class GeometricSA:
         """
         from . import _multigrid as mg
 
-        jj, ii = grid.jj[rows], grid.ii[rows]
-        if not np.all(grid.D[grid.pos[rows]] > 0):
-            raise ValueError("GeometricSA: every row needs a positive diagonal (a cell walled in on four "
-                             "sides has no equation)")
+        rows = np.asarray(rows, dtype=np.int64)
         prev = None if grid.cache is None else grid.cache.get("geometric")
-        if (prev is not None and prev._first is not None and not prev._spent and prev._updates < MAX_UPDATES
-                and prev._holds(jj, ii)):
+        if prev is not None and prev._first is not None and not prev._spent and prev._updates < MAX_UPDATES:
             H, W, oy, ox = prev._frame
-            mask, pos = mg.frame_mask(jj, ii, H, W, oy, ox)
-            full, pn, ps, pw, by, bx, cH, cW = prev._first
-            D, DINV, E, N = (a[:H * W] for a in prev._flat[:4])
-            coarse_rows = mg.update_level(prev._mask, mask, grid.D, grid.E, grid.N, grid.width, grid.goy, grid.gox,
-                                          H, W, oy, ox, D, DINV, E, N, by, bx, cH, cW, SA_OMEGA, full, pn, ps, pw,
-                                          0.25 * rows.size)
-            if coarse_rows >= 0:  # (else nothing was changed: build afresh)
-                self = cls.__new__(cls)
-                self.__dict__.update(prev.__dict__)
-                prev._spent = True
-                self._mask, self._pos, self._updates = mask, pos, prev._updates + 1
-                self._finish(rows.size, coarse_rows, max_coarse, update=True)
-                grid.cache["geometric"] = self
-                return self
+            diagonal, inside, mask, pos = mg.frame_rows(grid.D, grid.pos, grid.jj, grid.ii, rows, H, W, oy, ox,
+                                                        not grid.equations)
+            if not diagonal:
+                raise ValueError(_NO_EQUATION)
+            if inside:
+                full, pn, ps, pw, by, bx, cH, cW = prev._first
+                D, DINV, E, N = (a[:H * W] for a in prev._flat[:4])
+                diff = mg.mask_changes(prev._mask, mask)
+                coarse_rows = mg.update_level(prev._mask, mask, diff, grid.D, grid.E, grid.N, grid.width, grid.goy,
+                                              grid.gox, H, W, oy, ox, D, DINV, E, N, by, bx, cH, cW, SA_OMEGA, full,
+                                              pn, ps, pw, 0.25 * rows.size)
+                if coarse_rows >= 0:  # (else nothing was changed: build afresh)
+                    self = cls.__new__(cls)
+                    self.__dict__.update(prev.__dict__)
+                    prev._spent = True
+                    self._mask, self._pos, self._updates = mask, pos, prev._updates + 1
+                    self._finish(rows.size, coarse_rows, max_coarse, moved=diff)
+                    grid.cache["geometric"] = self
+                    return self
+        jj, ii = grid.jj[rows], grid.ii[rows]
+        if not grid.equations and not np.all(grid.D[grid.pos[rows]] > 0):
+            raise ValueError(_NO_EQUATION)
         self = cls.__new__(cls)
         self._fresh(grid, jj, ii, max_coarse, margin=FRAME_MARGIN if grid.cache is not None else 0)
         if grid.cache is not None:
@@ -613,9 +621,10 @@ class GeometricSA:
             self._first, coarse_rows = None, 0
         self._finish(jj.size, coarse_rows, max_coarse)
 
-    def _finish(self, n, coarse_rows, max_coarse, *, update=False):
-        """Levels 1 and up from the level-1 Galerkin product (level 2's moved like level 1's when
-        ``update``, from :attr:`_second`), the spans, the coarsest inverse."""
+    def _finish(self, n, coarse_rows, max_coarse, *, moved=None):
+        """Levels 1 and up from the level-1 Galerkin product (level 2's moved like level 1's, from
+        :attr:`_second`, and level 0's spans updated, when the hierarchy ``moved``: the frame
+        positions whose rows came or went), the spans, the coarsest inverse."""
         from . import _multigrid as mg
 
         frames, tables, off = self._frames, self._tables, self._off
@@ -628,7 +637,7 @@ class GeometricSA:
             while True:
                 s, e = off[k], off[k + 1]
                 old = None
-                if k == 1 and update and self._second is not None:
+                if k == 1 and moved is not None and self._second is not None:
                     old = tuple(a[s:e].copy() for a in (D, E, N, NE, NW))
                 for dst, src in zip((D, E, N, NE, NW), full):
                     dst[s:e] = src
@@ -662,7 +671,12 @@ class GeometricSA:
         offx = np.concatenate([[0], np.cumsum(Ws)]).astype(np.int64)
         BY = np.concatenate([t[0] for t in tables[:L - 1]] + [np.zeros(1, np.int64)])
         BX = np.concatenate([t[1] for t in tables[:L - 1]] + [np.zeros(1, np.int64)])
-        spans = [mg.extents(D[off[k]:off[k + 1]], Hs[k], Ws[k]) for k in range(L)]
+        spans = [None] + [mg.extents(D[off[k]:off[k + 1]], Hs[k], Ws[k]) for k in range(1, L)]
+        if moved is not None:  # level 0's spans: only the frame rows of the rows that came or went
+            spans[0] = tuple(a[:Hs[0]].copy() for a in self._geometry[8:10])
+            mg.update_extents(D[:off[1]], Ws[0], *spans[0], moved)
+        else:
+            spans[0] = mg.extents(D[:off[1]], Hs[0], Ws[0])
         XLO, XHI = (np.concatenate([sp_[i] for sp_ in spans]) for i in range(2))
         self._geometry = (L, off[:L + 1].copy(), Hs, Ws, offy, offx, BY, BX, XLO, XHI, SA_OMEGA)
         s, e = off[L - 1], off[L]
@@ -670,10 +684,6 @@ class GeometricSA:
         self._arrays = (D, DINV, E, N, NE, NW, cpos, np.ascontiguousarray(_dense_inverse(dense)))
         self._levels = [(Hs[k], Ws[k], D[off[k]:off[k + 1]], E[off[k]:off[k + 1]], N[off[k]:off[k + 1]],
                          NE[off[k]:off[k + 1]], NW[off[k]:off[k + 1]]) for k in range(L)]
-
-    def _holds(self, jj, ii):
-        H, W, oy, ox = self._frame
-        return bool(jj.min() >= oy and ii.min() >= ox and jj.max() <= oy + H - 3 and ii.max() <= ox + W - 3)
 
     def _check(self):
         if self._spent:

@@ -117,9 +117,38 @@ def test_a_moved_hierarchy_equals_a_fresh_one(monkeypatch):
 def test_a_row_without_an_equation_is_refused():
     op, rng = _floor(11, 120, 120)
     lone = np.flatnonzero(op.L.diagonal() == 0)
-    assert lone.size
+    assert lone.size and not op.stencil.equations
+    bad = np.sort(np.concatenate([_blob(op, rng, (60, 50), 10), lone[:1]]))
     with pytest.raises(ValueError, match="positive diagonal"):
-        cg.GeometricSA.from_stencil(op.stencil, np.sort(np.concatenate([_blob(op, rng, (60, 50), 10), lone[:1]])))
+        cg.GeometricSA.from_stencil(dataclasses.replace(op.stencil, cache=None), bad)  # built afresh
+    cg.GeometricSA.from_stencil(op.stencil, _blob(op, rng, (60, 50), 12))
+    with pytest.raises(ValueError, match="positive diagonal"):
+        cg.GeometricSA.from_stencil(op.stencil, bad)  # moved
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_moved_spans_are_the_spans_of_the_new_rows(seed):
+    from crowdfv import _multigrid as mg
+
+    rng = np.random.default_rng(seed)
+    H, W = 40, 50
+    old = np.zeros(H * W, bool)
+    old.reshape(H, W)[1:-1, 1:-1] = rng.uniform(size=(H - 2, W - 2)) < 0.3
+    for _ in range(5):
+        new = old.copy()
+        flip = rng.integers(0, H * W, size=int(rng.integers(1, 200)))
+        new[flip] = ~new[flip]
+        new.reshape(H, W)[[0, -1], :] = False
+        new.reshape(H, W)[:, [0, -1]] = False
+        if seed == 2:
+            new.reshape(H, W)[5:9] = False  # whole frame rows emptied
+        lo, hi = mg.extents(old.astype(float), H, W)
+        mg.update_extents(new.astype(float), W, lo, hi, mg.mask_changes(old, new))
+        ref = mg.extents(new.astype(float), H, W)
+        empty = ref[0] > ref[1]
+        assert np.array_equal(lo > hi, empty)
+        assert np.array_equal(lo[~empty], ref[0][~empty]) and np.array_equal(hi[~empty], ref[1][~empty])
+        old = new
 
 
 def test_a_spent_hierarchy_refuses_to_solve():
