@@ -13,37 +13,52 @@ from numba import njit
 
 
 @njit(cache=True)
-def principal_csr(DG, EG, NG, WG, gpos, jj, ii):
-    """The CSR arrays ``(indptr, indices, data)`` of the floor operator (stencil ``DG, EG, NG``
-    on a frame of width ``WG``) restricted to the rows at frame positions ``gpos`` (grid
-    positions ``jj, ii``, in grid order: then every row's columns come sorted, south, west,
-    itself, east, north)."""
-    n = jj.size
-    oy, ox = jj.min(), ii.min()
-    H = jj.max() - oy + 3
-    W = ii.max() - ox + 3
+def principal_csr(DG, EG, NG, WG, gpos, gjj, gii, rows):
+    """The floor operator (stencil ``DG, EG, NG`` on a frame of width ``WG``; row ``r`` at frame
+    position ``gpos[r]``, grid position ``gjj[r], gii[r]``) restricted to ``rows``, as CSR.
+
+    Returns ``(ordered, indptr, indices, data, boundary)``: ``indptr`` and ``indices`` int32
+    (scipy's own index type at these sizes: no copy), ``boundary`` True for the rows with a
+    neighbour outside ``rows``. If the rows are not in grid order, ``ordered`` is False and
+    nothing else is computed; in grid order every row's columns come sorted (south, west,
+    itself, east, north).
+    """
+    n = rows.size
+    empty = np.zeros(1, np.int32)
+    for r in range(1, n):
+        if gpos[rows[r]] <= gpos[rows[r - 1]]:
+            return False, empty, empty, np.zeros(0), np.zeros(0, np.bool_)
+    oy, ox, top, right = 0, 0, 0, 0
+    if n:
+        oy, ox, top, right = gjj[rows[0]], gii[rows[0]], gjj[rows[0]], gii[rows[0]]
+    for r in range(n):
+        oy = min(oy, gjj[rows[r]])
+        top = max(top, gjj[rows[r]])
+        ox = min(ox, gii[rows[r]])
+        right = max(right, gii[rows[r]])
+    H = top - oy + 3
+    W = right - ox + 3
     index = np.full(H * W, -1, np.int64)
     loc = np.empty(n, np.int64)
     for r in range(n):
-        loc[r] = (jj[r] - oy + 1) * W + ii[r] - ox + 1
+        loc[r] = (gjj[rows[r]] - oy + 1) * W + gii[rows[r]] - ox + 1
         index[loc[r]] = r
-    indptr = np.zeros(n + 1, np.int64)
+    indptr = np.zeros(n + 1, np.int32)
+    boundary = np.zeros(n, np.bool_)
     for r in range(n):
-        p, g = loc[r], gpos[r]
+        p, g = loc[r], gpos[rows[r]]
         k = 1
-        if index[p - W] >= 0 and NG[g - WG] != 0.0:
-            k += 1
-        if index[p - 1] >= 0 and EG[g - 1] != 0.0:
-            k += 1
-        if index[p + 1] >= 0 and EG[g] != 0.0:
-            k += 1
-        if index[p + W] >= 0 and NG[g] != 0.0:
-            k += 1
+        for nb, c in ((p - W, NG[g - WG]), (p - 1, EG[g - 1]), (p + 1, EG[g]), (p + W, NG[g])):
+            if c != 0.0:
+                if index[nb] >= 0:
+                    k += 1
+                else:
+                    boundary[r] = True
         indptr[r + 1] = indptr[r] + k
-    indices = np.empty(indptr[n], np.int64)
+    indices = np.empty(indptr[n], np.int32)
     data = np.empty(indptr[n])
     for r in range(n):
-        p, g = loc[r], gpos[r]
+        p, g = loc[r], gpos[rows[r]]
         q = indptr[r]
         for nb, c in ((p - W, NG[g - WG]), (p - 1, EG[g - 1]), (p, DG[g]), (p + 1, EG[g]), (p + W, NG[g])):
             j = index[nb]
@@ -51,7 +66,7 @@ def principal_csr(DG, EG, NG, WG, gpos, jj, ii):
                 indices[q] = j
                 data[q] = c
                 q += 1
-    return indptr, indices, data
+    return True, indptr, indices, data, boundary
 
 
 @njit(cache=True)
@@ -72,36 +87,42 @@ def gather_sorted(src, values, rows):
 def predict_sweeps(indptr, indices, data, c, z, red, tol, width, sweeps):
     """The predictor of :func:`crowdfv.congestion.predict`, in place on ``z`` (``max(z0, 0)``).
 
-    The band: rows within ``width`` neighbours of both a row with ``z > 0`` and one with
-    ``z = 0``, and the over-full rows (``c < -tol``) with ``z = 0``; then ``sweeps`` projected
+    The band: rows within ``width`` (>= 1) neighbours of both a row with ``z > 0`` and one
+    with ``z = 0``, and the over-full rows (``c < -tol``) with ``z = 0``; then ``sweeps`` projected
     Gauss-Seidel sweeps over the band, red rows first (rows of one colour do not couple).
     """
+    # the band is the rows within width - 1 neighbours of the interface (the rows with a neighbour
+    # on the other side of z > 0): a row is within width of a row on each side if and only if
+    # the shortest path between them crosses the interface that close to it
     n = c.size
-    near_in = np.zeros(n, np.bool_)
-    near_out = np.zeros(n, np.bool_)
-    for i in range(n):
-        near_in[i] = z[i] > 0.0
-        near_out[i] = not near_in[i]
-    nxt_in = np.empty(n, np.bool_)
-    nxt_out = np.empty(n, np.bool_)
-    for _ in range(width):
-        for i in range(n):
-            a = False
-            b = False
-            for q in range(indptr[i], indptr[i + 1]):
-                j = indices[q]
-                a |= near_in[j]
-                b |= near_out[j]
-            nxt_in[i] = a
-            nxt_out[i] = b
-        near_in[:] = nxt_in
-        near_out[:] = nxt_out
+    mark = np.zeros(n, np.bool_)
     band = np.empty(n, np.int64)
     nb = 0
-    for i in range(n):
-        if (near_in[i] and near_out[i]) or (c[i] < -tol and z[i] <= 0.0):
+    for i in range(n if width >= 1 else 0):
+        inside = z[i] > 0.0
+        for q in range(indptr[i], indptr[i + 1]):
+            if (z[indices[q]] > 0.0) != inside:
+                mark[i] = True
+                band[nb] = i
+                nb += 1
+                break
+    start = 0
+    for _ in range(width - 1):  # breadth first, one ring per pass
+        stop = nb
+        for k in range(start, stop):
+            i = band[k]
+            for q in range(indptr[i], indptr[i + 1]):
+                j = indices[q]
+                if not mark[j]:
+                    mark[j] = True
+                    band[nb] = j
+                    nb += 1
+        start = stop
+    for i in range(n):  # the over-full rows outside the set
+        if not mark[i] and c[i] < -tol and z[i] <= 0.0:
             band[nb] = i
             nb += 1
+    band = np.sort(band[:nb])
     diag = np.zeros(n)
     for k in range(nb):
         i = band[k]

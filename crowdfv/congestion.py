@@ -310,26 +310,28 @@ class CongestionOperator:
         """``L`` on the rows ``rows`` (sorted): Dirichlet (z = 0) on every row outside."""
         rows = np.asarray(rows, dtype=np.int64)
         M = self.L
-        if rows.size < self.n:
-            st = self.stencil if rows.size > AMG_ROWS else None
-            pos = None if st is None else st.pos[rows]
-            if st is not None and np.all(np.diff(pos) > 0):  # rows in grid order: read off the stencil
-                from . import _kernels
+        boundary = None
+        if AMG_ROWS < rows.size < self.n:
+            from . import _kernels
 
-                indptr, indices, data = _kernels.principal_csr(st.D, st.E, st.N, st.width, pos, st.jj[rows],
-                                                               st.ii[rows])
+            st = self.stencil
+            ordered, indptr, indices, data, boundary = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos,
+                                                                            st.jj, st.ii, rows)
+            if ordered:  # rows in grid order: read off the stencil
                 M = sp.csr_matrix((data, indices, indptr), shape=(rows.size, rows.size))
             else:
-                M = self.L[rows][:, rows]
+                boundary = None
+        if boundary is None:
+            if rows.size < self.n:
+                M = self.L[rows][:, rows].tocsr()
+            boundary = (np.diff(M.indptr) - 1) < self.degree[rows]
         closed = ()
         if self.closed:  # local indices of the closed components entirely inside
             local = np.full(self.n, -1, dtype=np.int64)
             local[rows] = np.arange(rows.size)
             closed = tuple(local[comp] for comp in self.closed if np.all(local[comp] >= 0))
-        boundary = (np.diff(M.indptr) - 1) < self.degree[rows]
-        jj, ii = self.coords
-        return WorkingSet(rows=rows, M=M.tocsr(), boundary=boundary, closed=closed, red=self.red[rows],
-                          exit_faces=self.exit_faces[rows], coords=(jj[rows], ii[rows]), operator=self)
+        return WorkingSet(rows=rows, M=M, boundary=boundary, closed=closed, red=self.red[rows],
+                          exit_faces=self.exit_faces[rows], operator=self)
 
     def upper(self, *, rho_max, dt, h):
         """The bound of each row in density units: rho_max on the floor, the door's budget on capped exits."""
@@ -361,9 +363,14 @@ class WorkingSet:
     closed: tuple
     red: np.ndarray
     exit_faces: np.ndarray
-    coords: tuple
     #: the floor's operator these rows come from (its :attr:`~CongestionOperator.stencil`)
-    operator: "CongestionOperator | None" = None
+    operator: "CongestionOperator" = None
+
+    @cached_property
+    def coords(self):
+        """Grid position ``(j, i)`` of each row."""
+        jj, ii = self.operator.coords
+        return jj[self.rows], ii[self.rows]
 
     @property
     def n(self):
@@ -388,7 +395,7 @@ class WorkingSet:
         """The LCP of a step on these rows (``upper``: a bound per row of the set, or a number)."""
         bound = rho_max if upper is None else upper
         return LCPProblem(M=self.M, c=bound - rho_star_rows, closed=self.closed, tol=tol * rho_max,
-                          red=self.red, adjacency=self.adjacency, coords=self.coords, grid=self.grid)
+                          red=self.red, coords=self.coords, grid=self.grid)
 
 
 # ---------------------------------------------------------------------------
@@ -830,7 +837,7 @@ def predict(problem: LCPProblem, z0, *, sweeps=2, width=2):
     d = M.diagonal()
     parts = []
     for colour in (problem.red, ~problem.red):
-        rows = np.flatnonzero(band & colour)
+        rows = np.flatnonzero(band & colour & (d > 0))  # (a row without an equation stays)
         parts.append((rows, M[rows], d[rows]))
     for _ in range(sweeps):
         for rows, Mr, dr in parts:

@@ -33,14 +33,18 @@ def test_principal_csr_is_scipy_principal_submatrix():
     op, rng = _floor(3, 60, 70)
     st = op.stencil
     for rows in (np.arange(op.n), _blob(op, rng, (30, 30), 20, holes=0.1), _blob(op, rng, (5, 60), 9)):
-        indptr, indices, data = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos[rows], st.jj[rows],
-                                                 st.ii[rows])
+        ordered, indptr, indices, data, boundary = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos, st.jj,
+                                                                        st.ii, rows)
+        assert ordered and indices.dtype == indptr.dtype == np.int32
         mine = sp.csr_matrix((data, indices, indptr), shape=(rows.size, rows.size))
+        assert np.shares_memory(mine.indices, indices)  # (no copy)
         ref = op.L[rows][:, rows].tocsr()
         ref.sort_indices()
         assert mine.has_sorted_indices
         assert np.array_equal(mine.indptr, ref.indptr) and np.array_equal(mine.indices, ref.indices)
         assert np.array_equal(mine.data, ref.data)
+        assert np.array_equal(boundary, (np.diff(ref.indptr) - 1) < op.degree[rows])
+    assert not _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos, st.jj, st.ii, rows[::-1])[0]
 
 
 def test_restrict_reads_large_sets_off_the_stencil(monkeypatch):
@@ -70,12 +74,15 @@ def test_compiled_predictor_is_the_numpy_one(monkeypatch, seed):
     rs = np.clip(rng.normal(1.0, 0.35, op.n), 0, None)
     prob = op.problem(rs, rho_max=1.0)
     z0 = np.where(rng.uniform(size=op.n) < 0.5, rng.uniform(0, 3, op.n), 0.0) - 0.1
-    monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
-    ref = cg.predict(prob, z0.copy(), sweeps=4)
-    monkeypatch.setattr(cg, "AMG_ROWS", 10)
-    fast = cg.predict(prob, z0.copy(), sweeps=4)
-    assert (ref != np.maximum(z0, 0)).sum() > 100  # the sweeps moved many rows
-    np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-13)
+    jj, ii = op.coords
+    blob = np.where((jj - 40) ** 2 + (ii - 35) ** 2 < 25 ** 2, rng.uniform(0, 3, op.n), 0.0)  # one free boundary
+    for guess, width, moved in ((z0, 2, 100), (blob, 0, 0), (blob, 1, 30), (blob, 2, 60), (blob, 3, 90)):
+        monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
+        ref = cg.predict(prob, guess.copy(), sweeps=4, width=width)
+        monkeypatch.setattr(cg, "AMG_ROWS", 10)
+        fast = cg.predict(prob, guess.copy(), sweeps=4, width=width)
+        assert (ref != np.maximum(guess, 0)).sum() > moved  # the sweeps moved many rows
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-13)
 
 
 def _same_hierarchy(a, b, rng):
