@@ -529,10 +529,12 @@ def _down(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, 
             left = 0.0
             e_left = E[base + lo[y] - 1]
             for p in range(base + lo[y], base + hi[y] + 1):
-                acc = B[p] - e_left * left - N[p - w] * X[p - w]
+                # (B - S x - e x_west) / d as t - (e / d) x_west: one multiply-add on the
+                # sweep's chain of dependencies, the rest computed beside it
+                acc = B[p] - N[p - w] * X[p - w]
                 if nine:
                     acc -= NE[p - w - 1] * X[p - w - 1] + NW[p - w + 1] * X[p - w + 1]
-                left = acc * DINV[p]
+                left = acc * DINV[p] - (e_left * DINV[p]) * left
                 X[p] = left
                 e_left = E[p]
         r = y - 1
@@ -582,11 +584,11 @@ def _up(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW
             base = s + y * w
             right = X[base + hi[y] + 1]
             for p in range(base + hi[y], base + lo[y] - 1, -1):
-                acc = B[p] - E[p] * right - E[p - 1] * X[p - 1] - N[p] * X[p + w] - N[p - w] * X[p - w]
+                acc = B[p] - E[p - 1] * X[p - 1] - N[p] * X[p + w] - N[p - w] * X[p - w]
                 if nine:
                     acc -= (NE[p] * X[p + w + 1] + NE[p - w - 1] * X[p - w - 1]
                             + NW[p] * X[p + w - 1] + NW[p - w + 1] * X[p - w + 1])
-                right = acc * DINV[p]
+                right = acc * DINV[p] - (E[p] * DINV[p]) * right  # (as in the forward sweep)
                 X[p] = right
                 dot += B[p] * right
     return dot
@@ -657,19 +659,17 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW
     R = np.zeros(OFF[L], D.dtype)
     T = np.zeros(OFF[L], D.dtype)
     xg = np.zeros(n0)
-    rg = np.zeros(n0)
     pg = np.zeros(n0)
     qg = np.zeros(n0)
     for i in range(pos.size):
         xg[pos[i]] = x[i]
-        rg[pos[i]] = b[i]
+        B[pos[i]] = b[i]
     rmax = 0.0
     finite = True
-    for y in range(1, h - 1):
+    for y in range(1, h - 1):  # the residual, in B (level 0 of B is the V-cycle's input, never written by it)
         for p in range(y * w + lo[y], y * w + hi[y] + 1):
-            r = rg[p] - (D[p] * xg[p] + _upper_at(E, N, NE, NW, xg, p, w, False)
-                         + _lower_at(E, N, NE, NW, xg, p, w, False))
-            rg[p] = r
+            r = B[p] - (D[p] * xg[p] + _upper_at(E, N, NE, NW, xg, p, w, False)
+                        + _lower_at(E, N, NE, NW, xg, p, w, False))
             B[p] = r
             rmax = max(rmax, abs(r))
             finite &= r == r
@@ -700,8 +700,7 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW
                 for y in range(1, h - 1):
                     for p in range(y * w + lo[y], y * w + hi[y] + 1):
                         xg[p] += alpha * pg[p]
-                        r = rg[p] - alpha * qg[p]
-                        rg[p] = r
+                        r = B[p] - alpha * qg[p]
                         B[p] = r
                         rmax = max(rmax, abs(r))
                         finite &= r == r
