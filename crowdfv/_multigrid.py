@@ -548,10 +548,22 @@ def _down(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, 
         if 1 <= c <= h - 2:
             base = s + c * w
             crow = cs + BY[OFFY[k] + c] * cw
-            for x in range(lo[c], hi[c] + 1):
+            block = -1
+            acc = 0.0
+            for x in range(lo[c], hi[c] + 1):  # (summed per block in a register, added once)
                 p = base + x
                 at = D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, w, nine) + _lower_at(E, N, NE, NW, T, p, w, nine)
-                B[crow + BX[OFFX[k] + x]] += R[p] - omega * at
+                share = R[p] - omega * at
+                bk = BX[OFFX[k] + x]
+                if bk != block:
+                    if block >= 0:
+                        B[crow + block] += acc
+                    block = bk
+                    acc = share
+                else:
+                    acc += share
+            if block >= 0:
+                B[crow + block] += acc
 
 
 @njit(cache=True, inline="always")
