@@ -38,34 +38,29 @@ def principal_csr(DG, EG, NG, WG, gpos, gjj, gii, rows):
         right = max(right, gii[rows[r]])
     H = top - oy + 3
     W = right - ox + 3
-    index = np.full(H * W, -1, np.int64)
+    index = np.full(H * W, -1, np.int32)
     loc = np.empty(n, np.int64)
     for r in range(n):
         loc[r] = (gjj[rows[r]] - oy + 1) * W + gii[rows[r]] - ox + 1
         index[loc[r]] = r
     indptr = np.zeros(n + 1, np.int32)
     boundary = np.zeros(n, np.bool_)
+    indices = np.empty(5 * n, np.int32)
+    data = np.empty(5 * n)
+    q = 0
     for r in range(n):
         p, g = loc[r], gpos[rows[r]]
-        k = 1
-        for nb, c in ((p - W, NG[g - WG]), (p - 1, EG[g - 1]), (p + 1, EG[g]), (p + W, NG[g])):
-            if c != 0.0:
-                if index[nb] >= 0:
-                    k += 1
+        for nb, c in ((p - W, NG[g - WG]), (p - 1, EG[g - 1]), (p, DG[g]), (p + 1, EG[g]), (p + W, NG[g])):
+            if nb == p or c != 0.0:
+                j = index[nb]
+                if j >= 0:
+                    indices[q] = j
+                    data[q] = c
+                    q += 1
                 else:
                     boundary[r] = True
-        indptr[r + 1] = indptr[r] + k
-    indices = np.empty(indptr[n], np.int32)
-    data = np.empty(indptr[n])
-    for r in range(n):
-        p, g = loc[r], gpos[rows[r]]
-        q = indptr[r]
-        for nb, c in ((p - W, NG[g - WG]), (p - 1, EG[g - 1]), (p, DG[g]), (p + 1, EG[g]), (p + W, NG[g])):
-            j = index[nb]
-            if j >= 0 and (c != 0.0 or nb == p):
-                indices[q] = j
-                data[q] = c
-                q += 1
+        indptr[r + 1] = q
+    indices, data = indices[:q], data[:q]  # (views: scipy keeps them)
     return True, indptr, indices, data, boundary
 
 
