@@ -653,7 +653,7 @@ def vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE,
 
 @njit(cache=True)
 def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, pos,
-        b, x, atol, maxiter):
+        b, x, atol, maxiter, work):
     """CG on the level-0 operator preconditioned by the V-cycle, in place on the row vector
     ``x``, to ``max|b - A x| <= atol``.
     Returns the iterations (``maxiter`` if not reached, -1 if the residual is not finite).
@@ -661,18 +661,20 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW
     Two sweeps per iteration besides the V-cycle: ``p = s + beta p`` fused with ``q = A p``
     (one row behind) and ``p . q``; then ``x += alpha p``, ``r -= alpha q`` and ``max|r|``.
     ``r . s`` comes from the V-cycle's last sweep.
+
+    ``work``: 7 arrays of at least ``OFF[L]`` zeros, or the ones of the last solve on the same
+    frame (kept to save their allocation): a position that is not a row is only ever read
+    through couplings that are exactly 0, and every span position is written before it is
+    read, so their old values (finite, from a solve that returned ``its >= 0``) change
+    nothing, except level 0 of the right-hand side ``B``, cleared on the spans here.
     """
-    n0 = OFF[1]
     w = W[0]
     h = H[0]
     lo, hi = XLO[:h], XHI[:h]
-    X = np.zeros(OFF[L], D.dtype)
-    B = np.zeros(OFF[L], D.dtype)
-    R = np.zeros(OFF[L], D.dtype)
-    T = np.zeros(OFF[L], D.dtype)
-    xg = np.zeros(n0)
-    pg = np.zeros(n0)
-    qg = np.zeros(n0)
+    X, B, R, T, xg, pg, qg = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
+    for y in range(1, h - 1):
+        for p in range(y * w + lo[y], y * w + hi[y] + 1):
+            B[p] = 0.0
     for i in range(pos.size):
         xg[pos[i]] = x[i]
         B[pos[i]] = b[i]

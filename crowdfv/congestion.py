@@ -713,11 +713,21 @@ class GeometricSA:
 
         self._check()
         x = np.zeros(self.sizes[0]) if x0 is None else np.array(x0, dtype=float)
+        work = self.__dict__.get("_work")
+        if work is None or work.shape[1] < self._off[-1]:  # (kept from solve to solve, and moved along)
+            work = np.zeros((7, int(self._off[-1])))
+        self._work = None  # (until this solve has returned: finite)
         its = mg.pcg(*self._geometry, *self._arrays, self._pos,
-                     np.ascontiguousarray(b, dtype=float), x, float(atol), int(maxiter))
+                     np.ascontiguousarray(b, dtype=float), x, float(atol), int(maxiter), work)
         if its < 0:
             raise FloatingPointError("GeometricSA.solve: the CG residual is not finite")
+        self._work = work
         return x, its
+
+    def __getstate__(self):  # (copies and pickles leave the work arrays behind)
+        state = self.__dict__.copy()
+        state.pop("_work", None)
+        return state
 
     @property
     def operator_complexity(self):

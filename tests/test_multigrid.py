@@ -134,6 +134,24 @@ def test_a_moved_hierarchy_equals_a_fresh_one(monkeypatch):
     assert moved[5] == 0  # a third of the rows gone: built afresh
 
 
+def test_work_arrays_kept_from_solve_to_solve_change_no_bit():
+    import copy
+
+    op, rng = _floor(8, 90, 90)
+    grid = op.stencil
+    grid.cache.clear()
+    h = cg.GeometricSA.from_stencil(grid, _blob(op, rng, (45, 45), 35))
+    h.solve(rng.normal(size=h.sizes[0]), None, atol=1e-1)  # a loose solve: large values left in its work arrays
+    for rows in (_blob(op, rng, (45, 45), 35, holes=0.01), _blob(op, rng, (45, 45), 35, holes=0.01)):  # holes
+        h = cg.GeometricSA.from_stencil(grid, rows)
+        assert h._updates > 0 and h._work is not None
+        clean = copy.deepcopy(h)  # (without the work arrays: zeros)
+        assert getattr(clean, "_work", None) is None
+        b, x0 = rng.normal(size=rows.size), rng.normal(size=rows.size)
+        (xa, ia), (xb, ib) = h.solve(b, x0, atol=1e-10), clean.solve(b, x0, atol=1e-10)
+        assert ia == ib and np.array_equal(xa, xb)
+
+
 def test_a_row_without_an_equation_is_refused():
     op, rng = _floor(11, 120, 120)
     lone = np.flatnonzero(op.L.diagonal() == 0)
