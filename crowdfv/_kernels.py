@@ -1,6 +1,5 @@
 """Compiled kernels of the projection's bookkeeping (numba): the working set's operator read off
-the floor's stencil, a merge of sorted row lists, the predictor's projected Gauss-Seidel sweeps,
-the active set's complementarity pass.
+the floor's stencil, a merge of sorted row lists, the predictor's projected Gauss-Seidel sweeps.
 
 Plain functions on arrays, each the compiled twin of a few numpy/scipy lines that cost 3-10 ms
 per step at 10^6 cells (``crowdfv bench perf``); the callers use them above
@@ -63,23 +62,6 @@ def principal_csr(DG, EG, NG, WG, gpos, gjj, gii, rows):
         indptr[r + 1] = q
     indices, data = indices[:q], data[:q]  # (views: scipy keeps them)
     return True, indptr, indices, data, boundary
-
-
-@njit(cache=True)
-def complementarity(indptr, indices, data, c, z, tol, w, new):
-    """``w = c + M z`` and ``new = diag(M) z - w > tol`` into ``w`` and ``new``, in one pass over
-    the CSR matrix ``M`` (the products summed in scipy's order: the same bits)."""
-    for i in range(c.size):
-        acc = 0.0
-        diag = 0.0
-        for q in range(indptr[i], indptr[i + 1]):
-            j = indices[q]
-            acc += data[q] * z[j]
-            if j == i:
-                diag += data[q]
-        wi = c[i] + acc
-        w[i] = wi
-        new[i] = diag * z[i] - wi > tol
 
 
 @njit(cache=True)

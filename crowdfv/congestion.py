@@ -857,19 +857,6 @@ def predict(problem: LCPProblem, z0, *, sweeps=2, width=2):
     return z
 
 
-def _complementarity(M, c, z, tol):
-    """``w = c + M z`` and the next active set ``diag(M) z - w > tol`` (``z`` scaled by the
-    diagonal is a density, like ``w``: one tolerance for both); compiled above :data:`AMG_ROWS`."""
-    if c.size > AMG_ROWS:
-        from . import _kernels
-
-        w, new = np.empty(c.size), np.empty(c.size, dtype=bool)
-        _kernels.complementarity(M.indptr, M.indices, M.data, c, z, tol, w, new)
-        return w, new
-    w = c + M @ z
-    return w, (M.diagonal() * z - w) > tol
-
-
 def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, sweeps=4,
                inner_rtol=1e-2) -> LCPResult:
     """Primal-dual active set (semismooth Newton on ``min(z, w) = 0``), warm-started.
@@ -891,6 +878,7 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
     """
     t0 = time.perf_counter()
     M, c, tol = problem.M, problem.c, problem.tol
+    d = M.diagonal()  # z scaled by the diagonal is a density, like w: one tolerance for both
     tight = 0.5 * tol
     if z0 is None or z0.shape != c.shape:
         active = c < -tol
@@ -898,7 +886,8 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
         w = c
     else:
         z0 = predict(problem, z0, sweeps=sweeps)
-        w, active = _complementarity(M, c, z0, tol)
+        w = c + M @ z0
+        active = (d * z0 - w) > tol
         z_guess = z0
     z = np.zeros(c.size)
     inner_its = 0
@@ -921,7 +910,8 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
                 atol = max(tight, inner_rtol * float(np.abs(w[active]).max(initial=0.0)))
             z, its = _solve_on(M, c, active, inner, z_guess, atol, context)
             inner_its += its
-            w, new = _complementarity(M, c, z, tol)  # w ~0 on the active rows, to the inner solves' accuracy
+            w = c + M @ z  # ~0 on the active rows, to the inner solver's accuracy
+            new = (d * z - w) > tol
             history.append(int(active.sum()))
             # a closed component whose pinned cell wants back in: keep the pin
             new = _pin_closed(new, c, problem.closed)

@@ -85,19 +85,6 @@ def test_compiled_predictor_is_the_numpy_one(monkeypatch, seed):
         np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-13)
 
 
-def test_compiled_complementarity_is_the_numpy_one(monkeypatch):
-    op, rng = _floor(2, 70, 70)
-    M = op.restrict(_blob(op, rng, (35, 35), 30, holes=0.05)).M
-    c = rng.normal(0, 1, M.shape[0])
-    z = np.maximum(rng.normal(0, 1, M.shape[0]), 0)
-    monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
-    ref = cg._complementarity(M, c, z, 1e-3)
-    monkeypatch.setattr(cg, "AMG_ROWS", 10)
-    fast = cg._complementarity(M, c, z, 1e-3)
-    assert 0 < ref[1].sum() < ref[1].size
-    assert np.array_equal(fast[0], ref[0]) and np.array_equal(fast[1], ref[1])
-
-
 def _same_hierarchy(a, b, rng):
     """Two hierarchies of the same rows act the same: V-cycles and CG solves agree."""
     assert a.sizes == b.sizes
