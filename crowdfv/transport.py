@@ -14,7 +14,10 @@ nothing.
 
 Two schemes: :func:`upwind` (first order, forward Euler) and ``muscl``
 (:func:`make_muscl`: limited linear reconstruction, second order in space
-and time in one stage, the MUSCL-Hancock predictor).
+and time in one stage, the MUSCL-Hancock predictor). Both run as compiled
+kernels (numba, :mod:`crowdfv._transport_kernels`; ``muscl`` with the
+limiters :func:`minmod`, :func:`mc` and :func:`vanleer`), which take any real
+arrays of the right shapes and return a new float64 array.
 
 A *slope limiter* has the signature ``limiter(a, b) -> slope`` with ``a``
 the backward and ``b`` the forward difference.
@@ -37,6 +40,8 @@ import weakref
 from collections import OrderedDict
 
 import numpy as np
+
+from . import _transport_kernels as _tk
 
 __all__ = [
     "divergence",
@@ -130,10 +135,44 @@ def upwind_fluxes(rho, ux, uy):
     return fx, fy
 
 
+def _real(a, name):
+    """``a`` as a C-contiguous float64 array (a copy unless it is one); TypeError unless real numbers."""
+    a = np.asarray(a)
+    if a.dtype.kind not in "biuf":
+        raise TypeError(f"{name} must hold real numbers, not {a.dtype}")
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _grid_arrays(rho, ux, uy, open_x=None, open_y=None):
+    """The arguments of a compiled kernel: float64 (bool masks) C-contiguous arrays of one grid's shapes.
+
+    ValueError if the shapes do not fit ``rho (ny, nx)``, ``ux`` and ``open_x (ny, nx + 1)``,
+    ``uy`` and ``open_y (ny + 1, nx)`` (the kernels do not check bounds).
+    """
+    rho, ux, uy = _real(rho, "rho"), _real(ux, "ux"), _real(uy, "uy")
+    if rho.ndim != 2:
+        raise ValueError(f"rho must be a 2-D array (ny, nx), not of shape {rho.shape}")
+    ny, nx = rho.shape
+    if ux.shape != (ny, nx + 1) or uy.shape != (ny + 1, nx):
+        raise ValueError(f"face velocities of shapes {ux.shape} and {uy.shape} do not fit a grid of {rho.shape} cells")
+    masks = []
+    for name, m, shape in (("open_x", open_x, ux.shape), ("open_y", open_y, uy.shape)):
+        if m is not None:
+            m = np.ascontiguousarray(m, dtype=bool)
+            if m.shape != shape:
+                raise ValueError(f"{name} of shape {m.shape} on faces of shape {shape}")
+        masks.append(m)
+    return rho, ux, uy, *masks
+
+
 def upwind(rho, ux, uy, dt, h, *, open_x=None, open_y=None):
-    """One forward-Euler step of first-order upwind transport (positive for ``stable_dt``)."""
-    fx, fy = upwind_fluxes(rho, ux, uy)
-    return rho - dt * divergence(fx, fy, h)
+    """One forward-Euler step of first-order upwind transport (positive for ``stable_dt``).
+
+    Compiled (:func:`crowdfv._transport_kernels.upwind_step`): bit for bit
+    ``rho - dt * divergence(*upwind_fluxes(rho, ux, uy), h)``. The masks are not used.
+    """
+    rho, ux, uy, _, _ = _grid_arrays(rho, ux, uy)
+    return _tk.upwind_step(rho, ux, uy, float(dt), float(h), np.empty(rho.shape))
 
 
 def _limited_slopes(rho, open_faces, limiter, axis):
@@ -487,6 +526,36 @@ def _hancock_step(rho, g, c, kernel):
     return out
 
 
+#: limiters with a compiled MUSCL-Hancock kernel (the same values as the numpy step, bit for bit)
+_COMPILED_HANCOCK = {minmod: _tk.hancock_minmod, mc: _tk.hancock_mc, vanleer: _tk.hancock_vanleer}
+
+
+def _compiled_hancock(kernel):
+    """The MUSCL-Hancock scheme of a compiled ``kernel`` (of :data:`_COMPILED_HANCOCK`)."""
+
+    def scheme(rho, ux, uy, dt, h, *, open_x, open_y):
+        rho, ux, uy, open_x, open_y = _grid_arrays(rho, ux, uy, open_x, open_y)
+        if open_x is None or open_y is None:
+            raise TypeError("muscl needs the open-face masks open_x and open_y")
+        return kernel(rho, ux, uy, open_x, open_y, float(dt) / float(h), np.empty(rho.shape))
+
+    return scheme
+
+
+def _numpy_hancock(limiter):
+    """The numpy MUSCL-Hancock scheme of any ``limiter``: blocks of rows, coefficients cached.
+
+    The scheme of the limiters without a compiled kernel, and the reference of the compiled ones.
+    """
+    kernel = _limiter_kernel(limiter)
+
+    def scheme(rho, ux, uy, dt, h, *, open_x, open_y):
+        g = _geometry(ux, uy, open_x, open_y)
+        return _hancock_step(rho, g, g.step(dt, h), kernel)
+
+    return scheme
+
+
 def make_muscl(limiter, *, integrator=Integrator.HANCOCK):
     """A second-order MUSCL scheme with the slope limiter ``limiter``.
 
@@ -547,11 +616,19 @@ def make_muscl(limiter, *, integrator=Integrator.HANCOCK):
     ``cfl_factor = 1`` the cap would cut the second-order terms of oblique
     flow.
 
-    **Cost.** The coefficients that depend on ``(ux, uy, open_x, open_y, dt,
-    h)`` only are computed once and cached, keyed on the identity of the
-    arrays (a couple of entries, released with the arrays): pass new arrays
-    rather than changing these in place. The step runs by blocks of rows
-    whose temporaries stay in cache.
+    **Cost.** With :func:`minmod`, :func:`mc` or :func:`vanleer` the one-stage
+    step is a compiled kernel (numba, :mod:`crowdfv._transport_kernels`): one
+    pass over the grid, row by row, that computes the coefficients above on
+    the fly from the face velocities and masks, so it reads about what an
+    upwind step reads (``crowdfv bench perf`` prints its cost against the
+    compiled :func:`upwind`). Its first call in a fresh environment compiles
+    it (a few seconds; cached on disk after). Any other limiter (a function
+    on arrays) runs a numpy step with the same numbers: the coefficients
+    that depend on ``(ux, uy, open_x, open_y, dt, h)`` only are computed
+    once and cached, keyed on the identity of the arrays (a couple of
+    entries, released with the arrays): pass new arrays rather than changing
+    these in place. That step runs by blocks of rows whose temporaries stay
+    in cache.
 
     Examples
     --------
@@ -586,12 +663,8 @@ def make_muscl(limiter, *, integrator=Integrator.HANCOCK):
 
         name = f"muscl_{limiter.__name__}_ssp_rk2"
     else:
-        kernel = _limiter_kernel(limiter)
-
-        def scheme(rho, ux, uy, dt, h, *, open_x, open_y):
-            g = _geometry(ux, uy, open_x, open_y)
-            return _hancock_step(rho, g, g.step(dt, h), kernel)
-
+        compiled = _COMPILED_HANCOCK.get(limiter)
+        scheme = _numpy_hancock(limiter) if compiled is None else _compiled_hancock(compiled)
         name = f"muscl_{limiter.__name__}"
     scheme.__name__ = name
     scheme.__qualname__ = name

@@ -1,0 +1,213 @@
+"""Compiled transport kernels (numba): a first-order upwind step and a one-stage MUSCL-Hancock step.
+
+Plain functions on C-contiguous arrays (``rho`` ``(ny, nx)`` float64, ``ux`` ``(ny, nx + 1)``,
+``uy`` ``(ny + 1, nx)``, the open-face masks of the face shapes as bool), the compiled twins of
+:func:`crowdfv.transport.upwind` and of the numpy MUSCL-Hancock step of
+:func:`crowdfv.transport.make_muscl` (``_hancock_step``): the same operations in the same order,
+so the same result bit for bit (up to the sign of a zero). The callers in
+:mod:`crowdfv.transport` check and convert the arguments; these kernels do not (numba does not
+check bounds). Boundary faces (first and last column of ``ux``, row of ``uy``) carry nothing,
+whatever velocity they hold.
+
+The MUSCL-Hancock kernels make one pass over the grid, row by row, and compute every coefficient
+of the step (the predictor's ``c0, bx, by``, the bounds of the face values, the outflow cap
+``kappa``) on the fly from the face velocities and masks: they read about the memory an upwind
+step reads (``rho, ux, uy``, two byte masks) and keep a few rows of scratch, their own, so they
+share no state between calls or threads. One kernel per compiled limiter (:func:`hancock_minmod`,
+:func:`hancock_mc`, :func:`hancock_vanleer`), each the generic row sweep with its slope function
+inlined (numba IR), so the loop vectorises and every kernel caches to disk.
+
+Division by zero follows numpy (``error_model="numpy"``: inf or nan, no exception): the vectorised
+loops evaluate both sides of a select.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")
+def upwind_step(rho, ux, uy, dt, h, out):
+    """One forward-Euler upwind step of ``rho`` into ``out`` (returned): bit for bit the numpy formula.
+
+    Fluxes ``max(u, 0) rho_left + min(u, 0) rho_right`` on the interior faces, 0 on the
+    boundary faces, then ``rho - dt * (((fx_right - fx_left) + fy_top) - fy_bottom) / h``.
+    """
+    ny, nx = rho.shape
+    fx = np.zeros(nx + 1)
+    fyb = np.zeros(nx)  # the fluxes of the y-faces below and above the row
+    fyt = np.zeros(nx)
+    for j in range(ny):
+        for i in range(1, nx):
+            w = ux[j, i]
+            fx[i] = max(w, 0.0) * rho[j, i - 1] + min(w, 0.0) * rho[j, i]
+        if j + 1 < ny:
+            for i in range(nx):
+                w = uy[j + 1, i]
+                fyt[i] = max(w, 0.0) * rho[j, i] + min(w, 0.0) * rho[j + 1, i]
+        else:
+            fyt[:] = 0.0
+        for i in range(nx):
+            out[j, i] = rho[j, i] - dt * ((((fx[i + 1] - fx[i]) + fyt[i]) - fyb[i]) / h)
+        fyb, fyt = fyt, fyb
+    return out
+
+
+# slope(a, b) of the half differences a (backward), b (forward): the numpy ``*_into`` limiters of
+# crowdfv.transport, operation for operation
+@njit(cache=True, inline="always")
+def minmod_slope(a, b):
+    """Minmod: ``a`` clipped to the interval between 0 and ``b``."""
+    return min(max(a, min(b, 0.0)), max(b, 0.0))
+
+
+@njit(cache=True, inline="always")
+def mc_slope(a, b):
+    """Monotonised central: ``2 minmod(a, b)`` clipped to the interval between 0 and ``(a + b) / 2``."""
+    m = minmod_slope(a, b) * 2.0
+    c = (a + b) * 0.5
+    return min(max(m, min(c, 0.0)), max(c, 0.0))
+
+
+@njit(cache=True, inline="always")
+def vanleer_slope(a, b):
+    """Van Leer: ``2 ab / (a + b)`` where ``ab > 0``, else 0."""
+    ab = a * b
+    return (ab / (a + b) if ab > 0.0 else 0.0) * 2.0
+
+
+@njit(cache=True, inline="always")
+def _hancock(rho, ux, uy, open_x, open_y, lam, out, slope):
+    """One MUSCL-Hancock step (``lam = dt / h``) of ``rho`` into ``out``, row by row.
+
+    Row ``j`` computes its cells' face values (the predictor ``q`` plus or minus the half
+    slopes, clipped), the x-fluxes of its faces and the y-fluxes of the faces below it, and
+    then completes row ``j - 1`` (its top faces are now known). Rows of ``rho`` are copied
+    into padded rows (``P[i + 1]`` the cell ``i``, the edge cells repeated), which gives every
+    cell its four neighbours as in the numpy step; the masked half differences of a row's
+    x-faces and top faces are made when the row is copied (``DX``, ``DYT``).
+    """
+    ny, nx = rho.shape
+    if ny == 0 or nx == 0:
+        return out
+    hl = 0.5 * lam
+    nl = -lam
+    P0 = np.empty(nx + 2)  # padded rows j - 1, j, j + 1 (the edge rows repeated)
+    P1 = np.empty(nx + 2)
+    P2 = np.empty(nx + 2)
+    DX = np.zeros(nx + 1)  # masked half differences across the x-faces of row j, of row j + 1
+    DXn = np.zeros(nx + 1)
+    DYB = np.zeros(nx)  # ... across the y-faces below and above row j
+    DYT = np.zeros(nx)
+    U = np.zeros(nx + 1)  # a row of ux with its boundary faces at zero (if they were not)
+    zero = np.zeros(nx + 1)
+    dummy_in = np.zeros(nx)  # row -1 (nothing to complete at j = 0)
+    dummy_out = np.zeros(nx)
+    ETp = np.zeros(nx)  # top face values of row j - 1, of row j
+    ET = np.zeros(nx)
+    FXp = np.zeros(nx + 1)  # x-fluxes of row j - 1, of row j
+    FXc = np.zeros(nx + 1)
+    FYp = np.zeros(nx)  # y-fluxes of the faces below row j - 1, then below row j
+    r = rho[0]
+    for i in range(nx):
+        P1[i + 1] = r[i]
+    P1[0] = P1[1]
+    P1[nx + 1] = P1[nx]
+    for i in range(nx + 2):
+        P0[i] = P1[i]
+    o = open_x[0]
+    for i in range(1, nx):
+        DX[i] = (r[i] - r[i - 1]) * (0.5 if o[i] else 0.0)
+    for j in range(ny):
+        if j + 1 < ny:
+            ra = rho[j + 1]
+            o = open_y[j + 1]
+            for i in range(nx):
+                a = ra[i]
+                P2[i + 1] = a
+                DYT[i] = (a - P1[i + 1]) * (0.5 if o[i] else 0.0)
+            P2[0] = P2[1]
+            P2[nx + 1] = P2[nx]
+            o = open_x[j + 1]
+            for i in range(1, nx):
+                DXn[i] = (ra[i] - ra[i - 1]) * (0.5 if o[i] else 0.0)
+        else:
+            for i in range(nx + 2):
+                P2[i] = P1[i]
+            for i in range(nx):
+                DYT[i] = 0.0
+        u = ux[j]
+        if u[0] != 0.0 or u[nx] != 0.0:
+            for i in range(1, nx):
+                U[i] = u[i]
+            u = U
+        vbr = uy[j] if j > 0 else zero
+        vtr = uy[j + 1] if j + 1 < ny else zero
+        rp = rho[j - 1] if j > 0 else dummy_in
+        op = out[j - 1] if j > 0 else dummy_out
+        erp = 0.0  # the right face value of the cell to the left
+        for i in range(nx):
+            rc = P1[i + 1]
+            rl = P1[i]
+            rr = P1[i + 2]
+            rb = P0[i + 1]
+            rt = P2[i + 1]
+            sx = slope(DX[i], DX[i + 1])
+            sy = slope(DYB[i], DYT[i])
+            ul = u[i]
+            ur = u[i + 1]
+            vb = vbr[i]
+            vt = vtr[i]
+            # the predictor q = c0 rho - bx sx - by sy, the bounds [lo, hi] of the face values
+            c0 = 1.0 - hl * (((ur - ul) + vt) - vb)
+            bx = hl * (ur + ul)
+            by = hl * (vt + vb)
+            grow = max(c0, 1.0)
+            shrink = min(max(c0, 0.0), 1.0)
+            sigma = lam * (((max(ur, 0.0) - min(ul, 0.0)) + max(vt, 0.0)) - min(vb, 0.0))
+            kap = 1.0 / max(sigma, 1e-12)
+            q = c0 * rc - bx * sx
+            q = q - by * sy
+            lo = min(min(min(min(rc, rr), rl), rb), rt) * shrink
+            hi = max(max(max(max(rc, rr), rl), rb), rt) * grow
+            hi = min(hi, kap * rc)
+            er = min(max(q + sx, lo), hi)
+            el = min(max(q - sx, lo), hi)
+            ET[i] = min(max(q + sy, lo), hi)
+            eb = min(max(q - sy, lo), hi)
+            # the fluxes: the left face of the cell, the face below it; then the cell below is complete
+            FXc[i] = max(ul, 0.0) * erp + min(ul, 0.0) * el
+            erp = er
+            fy = max(vb, 0.0) * ETp[i] + min(vb, 0.0) * eb
+            op[i] = rp[i] + nl * (((FXp[i + 1] - FXp[i]) + fy) - FYp[i])
+            FYp[i] = fy
+        FXc[0] = 0.0
+        FXp, FXc = FXc, FXp
+        ETp, ET = ET, ETp
+        P0, P1, P2 = P1, P2, P0
+        DX, DXn = DXn, DX
+        DYB, DYT = DYT, DYB
+    r = rho[ny - 1]
+    op = out[ny - 1]
+    for i in range(nx):
+        op[i] = r[i] + nl * (((FXp[i + 1] - FXp[i]) + 0.0) - FYp[i])
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def hancock_minmod(rho, ux, uy, open_x, open_y, lam, out):
+    """One MUSCL-Hancock step with the minmod limiter into ``out`` (returned), ``lam = dt / h``."""
+    return _hancock(rho, ux, uy, open_x, open_y, lam, out, minmod_slope)
+
+
+@njit(cache=True, error_model="numpy")
+def hancock_mc(rho, ux, uy, open_x, open_y, lam, out):
+    """One MUSCL-Hancock step with the MC limiter into ``out`` (returned), ``lam = dt / h``."""
+    return _hancock(rho, ux, uy, open_x, open_y, lam, out, mc_slope)
+
+
+@njit(cache=True, error_model="numpy")
+def hancock_vanleer(rho, ux, uy, open_x, open_y, lam, out):
+    """One MUSCL-Hancock step with the van Leer limiter into ``out`` (returned), ``lam = dt / h``."""
+    return _hancock(rho, ux, uy, open_x, open_y, lam, out, vanleer_slope)
