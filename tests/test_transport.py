@@ -390,14 +390,18 @@ def test_default_muscl_scheme():
 
 
 def test_muscl_coefficient_cache_follows_the_arrays(rng):
-    """Cached per velocity field: other arrays (even of the same shape, or at the same address) are not stale."""
+    """Cached per velocity field: other arrays (even of the same shape, or at the same address) are not stale.
+
+    The cache is the numpy step's (limiters without a compiled kernel); the compiled kernels keep none.
+    """
     import gc
 
     rho, ux, uy, open_x, open_y = _random_case(rng, 6, 7)
     dt = tr.stable_dt(ux, uy, 1.0, cfl=1.0, cfl_factor=0.5)
+    numpy_muscl = tr._numpy_hancock(tr.minmod)
 
     def both(ux, uy, open_x, open_y, dt):
-        ours = tr.muscl(rho, ux, uy, dt, 1.0, open_x=open_x, open_y=open_y)
+        ours = numpy_muscl(rho, ux, uy, dt, 1.0, open_x=open_x, open_y=open_y)
         ref = _reference_hancock(rho, ux, uy, dt, 1.0, open_x=open_x, open_y=open_y, limiter=tr.minmod)
         np.testing.assert_allclose(ours, ref, rtol=1e-13, atol=1e-15)
 
