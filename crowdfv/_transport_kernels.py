@@ -6,8 +6,9 @@ Plain functions on C-contiguous arrays (``rho`` ``(ny, nx)`` float64, ``ux`` ``(
 :func:`crowdfv.transport.make_muscl` (``_hancock_step``): the same operations in the same order,
 so the same result bit for bit (up to the sign of a zero). The callers in
 :mod:`crowdfv.transport` check and convert the arguments; these kernels do not (numba does not
-check bounds). Boundary faces (first and last column of ``ux``, row of ``uy``) carry nothing,
-whatever velocity they hold.
+check bounds). Boundary faces (first and last column of ``ux``, row of ``uy``) carry nothing:
+:func:`upwind_step` never reads them, the MUSCL-Hancock kernels need them at zero (the caller
+zeroes them in a copy if they are not).
 
 The MUSCL-Hancock kernels make one pass over the grid, row by row, and compute every coefficient
 of the step (the predictor's ``c0, bx, by``, the bounds of the face values, the outflow cap
@@ -32,12 +33,12 @@ def upwind_step(rho, ux, uy, dt, h, out):
     """One forward-Euler upwind step of ``rho`` into ``out`` (returned): bit for bit the numpy formula.
 
     Fluxes ``max(u, 0) rho_left + min(u, 0) rho_right`` on the interior faces, 0 on the
-    boundary faces, then ``rho - dt * (((fx_right - fx_left) + fy_top) - fy_bottom) / h``.
+    boundary faces, then ``rho - dt * (((fx_right - fx_left) + fy_top) - fy_bottom) / h``; a
+    row's top fluxes are made in the loop that updates it.
     """
     ny, nx = rho.shape
     fx = np.zeros(nx + 1)
-    fyb = np.zeros(nx)  # the fluxes of the y-faces below and above the row
-    fyt = np.zeros(nx)
+    fyb = np.zeros(nx)  # the fluxes of the y-faces below the row
     for j in range(ny):
         for i in range(1, nx):
             w = ux[j, i]
@@ -45,12 +46,12 @@ def upwind_step(rho, ux, uy, dt, h, out):
         if j + 1 < ny:
             for i in range(nx):
                 w = uy[j + 1, i]
-                fyt[i] = max(w, 0.0) * rho[j, i] + min(w, 0.0) * rho[j + 1, i]
+                f = max(w, 0.0) * rho[j, i] + min(w, 0.0) * rho[j + 1, i]
+                out[j, i] = rho[j, i] - dt * ((((fx[i + 1] - fx[i]) + f) - fyb[i]) / h)
+                fyb[i] = f
         else:
-            fyt[:] = 0.0
-        for i in range(nx):
-            out[j, i] = rho[j, i] - dt * ((((fx[i + 1] - fx[i]) + fyt[i]) - fyb[i]) / h)
-        fyb, fyt = fyt, fyb
+            for i in range(nx):
+                out[j, i] = rho[j, i] - dt * ((((fx[i + 1] - fx[i]) + 0.0) - fyb[i]) / h)
     return out
 
 
@@ -81,12 +82,15 @@ def vanleer_slope(a, b):
 def _hancock(rho, ux, uy, open_x, open_y, lam, out, slope):
     """One MUSCL-Hancock step (``lam = dt / h``) of ``rho`` into ``out``, row by row.
 
-    Row ``j`` computes its cells' face values (the predictor ``q`` plus or minus the half
-    slopes, clipped), the x-fluxes of its faces and the y-fluxes of the faces below it, and
-    then completes row ``j - 1`` (its top faces are now known). Rows of ``rho`` are copied
-    into padded rows (``P[i + 1]`` the cell ``i``, the edge cells repeated), which gives every
-    cell its four neighbours as in the numpy step; the masked half differences of a row's
-    x-faces and top faces are made when the row is copied (``DX``, ``DYT``).
+    The boundary faces of ``ux`` and ``uy`` must hold zero velocity (the caller makes them).
+    Row ``j`` first copies row ``j + 1`` into a padded row (``P[i + 1]`` the cell ``i``, the
+    edge cells repeated: every cell has its four neighbours, as in the numpy step) and makes
+    the masked half differences across its x-faces (``DX``, used by the next row) and across
+    the faces between the two rows (``DYT``). One loop then computes the face values of row
+    ``j`` (the predictor ``q`` plus or minus the half slopes, clipped), the x-flux of each
+    cell's left face (the right face value of the cell to the left is carried along), the
+    y-flux of each cell's bottom face, and completes row ``j - 1``, whose top faces are now
+    known.
     """
     ny, nx = rho.shape
     if ny == 0 or nx == 0:
@@ -100,52 +104,36 @@ def _hancock(rho, ux, uy, open_x, open_y, lam, out, slope):
     DXn = np.zeros(nx + 1)
     DYB = np.zeros(nx)  # ... across the y-faces below and above row j
     DYT = np.zeros(nx)
-    U = np.zeros(nx + 1)  # a row of ux with its boundary faces at zero (if they were not)
-    zero = np.zeros(nx + 1)
-    dummy_in = np.zeros(nx)  # row -1 (nothing to complete at j = 0)
-    dummy_out = np.zeros(nx)
     ETp = np.zeros(nx)  # top face values of row j - 1, of row j
     ET = np.zeros(nx)
     FXp = np.zeros(nx + 1)  # x-fluxes of row j - 1, of row j
     FXc = np.zeros(nx + 1)
     FYp = np.zeros(nx)  # y-fluxes of the faces below row j - 1, then below row j
-    r = rho[0]
     for i in range(nx):
-        P1[i + 1] = r[i]
+        P1[i + 1] = rho[0, i]
     P1[0] = P1[1]
     P1[nx + 1] = P1[nx]
     for i in range(nx + 2):
         P0[i] = P1[i]
-    o = open_x[0]
     for i in range(1, nx):
-        DX[i] = (r[i] - r[i - 1]) * (0.5 if o[i] else 0.0)
+        DX[i] = (rho[0, i] - rho[0, i - 1]) * (0.5 if open_x[0, i] else 0.0)
     for j in range(ny):
         if j + 1 < ny:
-            ra = rho[j + 1]
-            o = open_y[j + 1]
+            ap = rho[j + 1, 0]
             for i in range(nx):
-                a = ra[i]
+                a = rho[j + 1, i]
                 P2[i + 1] = a
-                DYT[i] = (a - P1[i + 1]) * (0.5 if o[i] else 0.0)
+                DYT[i] = (a - P1[i + 1]) * (0.5 if open_y[j + 1, i] else 0.0)
+                DXn[i] = (a - ap) * (0.5 if open_x[j + 1, i] else 0.0)
+                ap = a
             P2[0] = P2[1]
             P2[nx + 1] = P2[nx]
-            o = open_x[j + 1]
-            for i in range(1, nx):
-                DXn[i] = (ra[i] - ra[i - 1]) * (0.5 if o[i] else 0.0)
         else:
             for i in range(nx + 2):
                 P2[i] = P1[i]
             for i in range(nx):
                 DYT[i] = 0.0
-        u = ux[j]
-        if u[0] != 0.0 or u[nx] != 0.0:
-            for i in range(1, nx):
-                U[i] = u[i]
-            u = U
-        vbr = uy[j] if j > 0 else zero
-        vtr = uy[j + 1] if j + 1 < ny else zero
-        rp = rho[j - 1] if j > 0 else dummy_in
-        op = out[j - 1] if j > 0 else dummy_out
+        jo = max(j - 1, 0)  # row j - 1 is complete (at j = 0: row 0, overwritten at j = 1)
         erp = 0.0  # the right face value of the cell to the left
         for i in range(nx):
             rc = P1[i + 1]
@@ -155,10 +143,10 @@ def _hancock(rho, ux, uy, open_x, open_y, lam, out, slope):
             rt = P2[i + 1]
             sx = slope(DX[i], DX[i + 1])
             sy = slope(DYB[i], DYT[i])
-            ul = u[i]
-            ur = u[i + 1]
-            vb = vbr[i]
-            vt = vtr[i]
+            ul = ux[j, i]
+            ur = ux[j, i + 1]
+            vb = uy[j, i]
+            vt = uy[j + 1, i]
             # the predictor q = c0 rho - bx sx - by sy, the bounds [lo, hi] of the face values
             c0 = 1.0 - hl * (((ur - ul) + vt) - vb)
             bx = hl * (ur + ul)
@@ -180,7 +168,7 @@ def _hancock(rho, ux, uy, open_x, open_y, lam, out, slope):
             FXc[i] = max(ul, 0.0) * erp + min(ul, 0.0) * el
             erp = er
             fy = max(vb, 0.0) * ETp[i] + min(vb, 0.0) * eb
-            op[i] = rp[i] + nl * (((FXp[i + 1] - FXp[i]) + fy) - FYp[i])
+            out[jo, i] = rb + nl * (((FXp[i + 1] - FXp[i]) + fy) - FYp[i])
             FYp[i] = fy
         FXc[0] = 0.0
         FXp, FXc = FXc, FXp
@@ -188,10 +176,8 @@ def _hancock(rho, ux, uy, open_x, open_y, lam, out, slope):
         P0, P1, P2 = P1, P2, P0
         DX, DXn = DXn, DX
         DYB, DYT = DYT, DYB
-    r = rho[ny - 1]
-    op = out[ny - 1]
     for i in range(nx):
-        op[i] = r[i] + nl * (((FXp[i + 1] - FXp[i]) + 0.0) - FYp[i])
+        out[ny - 1, i] = rho[ny - 1, i] + nl * (((FXp[i + 1] - FXp[i]) + 0.0) - FYp[i])
     return out
 
 

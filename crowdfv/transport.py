@@ -537,6 +537,12 @@ def _compiled_hancock(kernel):
         rho, ux, uy, open_x, open_y = _grid_arrays(rho, ux, uy, open_x, open_y)
         if open_x is None or open_y is None:
             raise TypeError("muscl needs the open-face masks open_x and open_y")
+        if ux[:, 0].any() or ux[:, -1].any():  # boundary faces carry nothing (the kernel reads them)
+            ux = ux.copy()
+            ux[:, [0, -1]] = 0.0
+        if uy[0].any() or uy[-1].any():
+            uy = uy.copy()
+            uy[[0, -1]] = 0.0
         return kernel(rho, ux, uy, open_x, open_y, float(dt) / float(h), np.empty(rho.shape))
 
     return scheme
