@@ -112,6 +112,8 @@ def measure(name, *, quick=False, progress=None):
 
         def reference(_ts, frac=frac):
             return frac
+    for scheme in SCHEMES:  # (untimed: a process's first run of a scheme also loads its compiled kernels)
+        _evacuation_curve(_scene(cfg, levels[0], scheme, CFLS[0]), every)
     rows = []
     for scheme in SCHEMES:
         for cells in levels:
