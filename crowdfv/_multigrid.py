@@ -414,17 +414,27 @@ def extents(D, H, W):
     lo = np.ones(H, np.int64)
     hi = np.zeros(H, np.int64)
     for y in range(1, H - 1):
-        first = -1
-        last = -1
-        for x in range(1, W - 1):
-            if D[y * W + x] > 0.0:
-                if first < 0:
-                    first = x
-                last = x
-        if first > 0:
-            lo[y] = first
-            hi[y] = last
+        _rescan(D, y, W, 1, W - 2, lo, hi)
     return lo, hi
+
+
+@njit(cache=True, inline="always")
+def _rescan(D, y, W, start, stop, lo, hi):
+    """Frame row ``y``'s span: the first and last position in ``start .. stop`` holding a row
+    (``lo = 1, hi = 0`` for none)."""
+    first = -1
+    last = -1
+    for x in range(start, stop + 1):
+        if D[y * W + x] > 0.0:
+            if first < 0:
+                first = x
+            last = x
+    if first > 0:
+        lo[y] = first
+        hi[y] = last
+    else:
+        lo[y] = 1
+        hi[y] = 0
 
 
 @njit(cache=True)
@@ -440,19 +450,7 @@ def update_extents(D, W, lo, hi, diff):
                 lo[y] = min(lo[y], x)
                 hi[y] = max(hi[y], x)
         elif lo[y] <= x <= hi[y] and (x == lo[y] or x == hi[y]):
-            first = -1
-            last = -1
-            for i in range(lo[y], hi[y] + 1):
-                if D[y * W + i] > 0.0:
-                    if first < 0:
-                        first = i
-                    last = i
-            if first > 0:
-                lo[y] = first
-                hi[y] = last
-            else:
-                lo[y] = 1
-                hi[y] = 0
+            _rescan(D, y, W, lo[y], hi[y], lo, hi)
 
 
 @njit(cache=True)

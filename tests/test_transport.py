@@ -430,14 +430,7 @@ SHAPES = [(1, 1), (1, 9), (9, 1), (2, 2), (3, 2), (11, 13), (30, 7)]
 
 def _numpy_upwind(rho, ux, uy, dt, h):
     """The upwind step in numpy: the formula the compiled kernel must reproduce bit for bit."""
-    ny, nx = rho.shape
-    fx = np.zeros((ny, nx + 1))
-    u = ux[:, 1:-1]
-    fx[:, 1:-1] = np.maximum(u, 0.0) * rho[:, :-1] + np.minimum(u, 0.0) * rho[:, 1:]
-    fy = np.zeros((ny + 1, nx))
-    v = uy[1:-1, :]
-    fy[1:-1, :] = np.maximum(v, 0.0) * rho[:-1, :] + np.minimum(v, 0.0) * rho[1:, :]
-    return rho - dt * ((fx[:, 1:] - fx[:, :-1] + fy[1:] - fy[:-1]) / h)
+    return rho - dt * tr.divergence(*tr.upwind_fluxes(rho, ux, uy), h)
 
 
 def _walled_case(rng, ny, nx):
