@@ -65,6 +65,46 @@ def principal_csr(DG, EG, NG, WG, gpos, gjj, gii, rows):
 
 
 @njit(cache=True)
+def dilated_rows(seed, rows, j0, j1, i0, i1, width, n_floor):
+    """The rows (of the grid map ``rows``, -1 off the operator) of the cells within ``width``
+    face steps of ``seed`` (a boolean grid mask true only inside the box ``j0:j1, i0:i1``),
+    sorted: :meth:`crowdfv.congestion.CongestionOperator.working_set`'s dilation by the
+    4-neighbour cross, on the box. Rows below ``n_floor`` (the floor's) come in grid order;
+    capped exit rows after them, so the list is sorted at the end only if there are some.
+    """
+    H, W = j1 - j0, i1 - i0
+    a = np.zeros((H, W), np.bool_)
+    for y in range(H):
+        for x in range(W):
+            a[y, x] = seed[j0 + y, i0 + x]
+    b = np.empty((H, W), np.bool_)
+    for _ in range(width):
+        for y in range(H):
+            for x in range(W):
+                b[y, x] = (a[y, x] or (x > 0 and a[y, x - 1]) or (x + 1 < W and a[y, x + 1])
+                           or (y > 0 and a[y - 1, x]) or (y + 1 < H and a[y + 1, x]))
+        a, b = b, a
+    n = 0
+    for y in range(H):
+        for x in range(W):
+            if a[y, x] and rows[j0 + y, i0 + x] >= 0:
+                n += 1
+    out = np.empty(n, np.int64)
+    k = 0
+    capped = False
+    for y in range(H):
+        for x in range(W):
+            r = rows[j0 + y, i0 + x]
+            if a[y, x] and r >= 0:
+                out[k] = r
+                k += 1
+                capped |= r >= n_floor
+    if capped:
+        out = np.sort(out)
+    return out
+
+
+@njit(cache=True)
 def gather_sorted(src, values, rows):
     """``values`` at ``rows`` (both index arrays sorted), 0 where ``rows`` is not in ``src``."""
     out = np.zeros(rows.size)

@@ -278,6 +278,11 @@ class CongestionOperator:
                            height=int(H), cache={}, equations=bool(np.all(D[pos] > 0)))
 
     @cached_property
+    def floor_rows(self):
+        """Rows of floor cells (they come first; the capped exit rows after them)."""
+        return int(np.count_nonzero(~self.capped))
+
+    @cached_property
     def degree(self):
         """Number of neighbour rows of each row (off-diagonal entries of ``L``)."""
         return np.diff(self.L.indptr) - 1
@@ -300,6 +305,11 @@ class CongestionOperator:
         i0, i1 = np.flatnonzero(on_cols)[[0, -1]]
         j0, i0 = max(j0 - width, 0), max(i0 - width, 0)
         j1, i1 = min(j1 + width + 1, ny), min(i1 + width + 1, nx)
+        if (j1 - j0) * (i1 - i0) > AMG_ROWS:  # the same dilation, compiled
+            from . import _kernels
+
+            return self.restrict(_kernels.dilated_rows(np.ascontiguousarray(seed, dtype=bool), self.rows, j0, j1, i0,
+                                                       i1, width, self.floor_rows))
         box = seed[j0:j1, i0:i1]
         if width > 0:
             box = ndimage.binary_dilation(box, _CROSS, iterations=width)

@@ -57,6 +57,37 @@ def test_restrict_reads_large_sets_off_the_stencil(monkeypatch):
     assert (fast.M != slow.M).nnz == 0 and np.array_equal(fast.boundary, slow.boundary)
 
 
+@pytest.mark.parametrize("width", [0, 1, 3])
+def test_compiled_working_set_is_the_numpy_one(monkeypatch, width):
+    op, rng = _floor(9, 70, 80)
+    seed = np.zeros(op.shape, bool)
+    seed[20:45, 10:50] = rng.uniform(size=(25, 40)) < 0.3
+    seed[60, 75] = True
+    monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
+    ref = op.working_set(seed, width=width)
+    monkeypatch.setattr(cg, "AMG_ROWS", 10)
+    fast = op.working_set(seed, width=width)
+    assert ref.n > 250 and np.array_equal(fast.rows, ref.rows)
+
+
+def test_compiled_working_set_sorts_capped_exit_rows(monkeypatch):
+    from crowdfv.scene import load_scene
+    from crowdfv.simulation import Simulation
+    from pathlib import Path
+
+    sc = load_scene(Path(__file__).parents[1] / "examples" / "room.toml", overrides=["domain.cell=0.1"])
+    ex = sc.domain.exit[0]
+    sc = sc.replace(domain__exit=(dataclasses.replace(ex, capacity=1.33),))
+    op = Simulation(sc).operator
+    assert op.capped.any()
+    seed = np.ones(op.shape, bool)
+    monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
+    ref = op.working_set(seed, width=1)
+    monkeypatch.setattr(cg, "AMG_ROWS", 10)
+    fast = op.working_set(seed, width=1)
+    assert np.any(fast.rows >= op.floor_rows) and np.array_equal(fast.rows, ref.rows)
+
+
 def test_gather_sorted_matches_a_binary_search():
     rng = np.random.default_rng(0)
     src = np.unique(rng.integers(0, 5000, 3000))
