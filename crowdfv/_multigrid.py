@@ -237,11 +237,7 @@ def coarsen(D, DINV, E, N, NE, NW, H, W, by, bx, cH, cW, omega):
             if DINV[p] != 0.0:
                 _galerkin_row(D, E, N, NE, NW, p, y, x, W, by, bx, cW, pn, ps, pw, comb, pairs_n, pairs_t, pairs_u,
                               a, ap, 1.0, full)
-    rows = 0
-    for c in range(cH * cW):
-        if full[0, c] > 0.0:
-            rows += 1
-    return full, rows, pn, ps, pw
+    return full, _coarse_rows(full, cH, cW), pn, ps, pw
 
 
 @njit(cache=True, inline="always")
@@ -810,14 +806,3 @@ def update_coarse(D0, E0, N0, NE0, NW0, D1, DINV1, E1, N1, NE1, NW1, H, W, by, b
         if D0[p] > 0.0 and not D1[p] > 0.0:
             _clear_if_empty(D1, p, H, W, by, bx, cW, full)
     return _coarse_rows(full, cH, cW)
-
-
-@njit(cache=True)
-def frame_mask(jj, ii, H, W, oy, ox):
-    """The frame mask of the rows at grid positions ``jj, ii`` and their frame positions."""
-    mask = np.zeros(H * W, np.bool_)
-    pos = np.empty(jj.size, np.int64)
-    for r in range(jj.size):
-        pos[r] = (jj[r] - oy + 1) * W + ii[r] - ox + 1
-        mask[pos[r]] = True
-    return mask, pos

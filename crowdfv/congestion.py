@@ -319,8 +319,7 @@ class CongestionOperator:
     def restrict(self, rows) -> "WorkingSet":
         """``L`` on the rows ``rows`` (sorted): Dirichlet (z = 0) on every row outside."""
         rows = np.asarray(rows, dtype=np.int64)
-        M = self.L
-        boundary = None
+        M = None
         if AMG_ROWS < rows.size < self.n:
             from . import _kernels
 
@@ -329,11 +328,8 @@ class CongestionOperator:
                                                                             st.jj, st.ii, rows)
             if ordered:  # rows in grid order: read off the stencil
                 M = sp.csr_matrix((data, indices, indptr), shape=(rows.size, rows.size))
-            else:
-                boundary = None
-        if boundary is None:
-            if rows.size < self.n:
-                M = self.L[rows][:, rows].tocsr()
+        if M is None:
+            M = self.L if rows.size == self.n else self.L[rows][:, rows].tocsr()
             boundary = (np.diff(M.indptr) - 1) < self.degree[rows]
         closed = ()
         if self.closed:  # local indices of the closed components entirely inside
@@ -554,7 +550,7 @@ class GeometricSA:
                              "positions (jj, ii) of its rows, with a positive diagonal")
         own = GridStencil(D=D, E=E, N=N, width=int(W), pos=pos, jj=jj, ii=ii, height=int(H), goy=int(oy),
                           gox=int(ox))  # M's own stencil, on its rows' box
-        self._fresh(own, jj, ii, max_coarse, margin=0)
+        self._fresh(own, np.arange(jj.size), max_coarse, margin=0)
 
     @classmethod
     def from_stencil(cls, grid: "GridStencil", rows, *, max_coarse=MAX_COARSE) -> "GeometricSA":
@@ -595,18 +591,18 @@ class GeometricSA:
                     self._finish(rows.size, coarse_rows, max_coarse, moved=diff)
                     grid.cache["geometric"] = self
                     return self
-        jj, ii = grid.jj[rows], grid.ii[rows]
         if not grid.equations and not np.all(grid.D[grid.pos[rows]] > 0):
             raise ValueError(_NO_EQUATION)
         self = cls.__new__(cls)
-        self._fresh(grid, jj, ii, max_coarse, margin=FRAME_MARGIN if grid.cache is not None else 0)
+        self._fresh(grid, rows, max_coarse, margin=FRAME_MARGIN if grid.cache is not None else 0)
         if grid.cache is not None:
             grid.cache["geometric"] = self
         return self
 
-    def _fresh(self, grid, jj, ii, max_coarse, *, margin):
+    def _fresh(self, grid, rows, max_coarse, *, margin):
         from . import _multigrid as mg
 
+        jj, ii = grid.jj[rows], grid.ii[rows]
         # the frame: the rows' box plus the margin, inside the floor's box
         oy, ox = max(int(jj.min()) - margin, grid.goy), max(int(ii.min()) - margin, grid.gox)
         top, right = min(int(jj.max()) + margin, grid.goy + grid.height - 3), min(int(ii.max()) + margin,
@@ -624,7 +620,7 @@ class GeometricSA:
         self._flat = tuple(np.zeros(int(sizes.sum())) for _ in range(6))  # D, DINV, E, N, NE, NW
         self._off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
         self._frame = (frames[0][0], frames[0][1], oy, ox)
-        self._mask, self._pos = mg.frame_mask(jj, ii, H, W, oy, ox)
+        _, _, self._mask, self._pos = mg.frame_rows(grid.D, grid.pos, grid.jj, grid.ii, rows, H, W, oy, ox, False)
         self._updates, self._spent, self._second = 0, False, None
         D, DINV, E, N, NE, NW = (a[:H * W] for a in self._flat)
         mg.masked_level(self._mask, grid.D, grid.E, grid.N, grid.width, grid.goy, grid.gox, H, W, oy, ox,
