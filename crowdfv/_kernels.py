@@ -9,7 +9,7 @@ per step at 10^6 cells (``crowdfv bench perf``); the callers use them above
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from ._jit import njit
 
 
 @njit(cache=True)

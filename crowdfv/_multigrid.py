@@ -36,7 +36,7 @@ kernels on arrays; the class that builds and owns a hierarchy is
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from ._jit import njit
 
 
 @njit(cache=True)

@@ -1,20 +1,20 @@
-"""Where the shipped scenes are: the checkout's ``examples/``.
+"""Where the shipped scenes and data are: the package data ``crowdfv.examples``.
 
-An editable install (``pip install -e .``) finds them next to the package; a plain
-``pip install .`` does not install them, and then the ``examples/`` of the folder the command
-runs in (a crowdfv checkout) is used. The benchmarks, ``verify`` and ``validate`` read them.
+The repository's ``examples/`` folder is installed as the package ``crowdfv.examples`` (scenes and
+measured data as package data; see ``pyproject.toml``), so the benchmarks, ``verify`` and
+``validate`` find their scenes from any folder, after ``pip install .`` as after ``pip install -e .``.
 """
 
 from __future__ import annotations
 
+from importlib.resources import files
 from pathlib import Path
 
 
-def repo_root() -> Path:
-    """The folder holding ``examples/``: the package's parent, else the current folder if it
-    has one (else the package's parent, so that errors name the expected place)."""
-    here = Path(__file__).resolve().parent.parent
-    if (here / "examples").is_dir():
-        return here
-    cwd = Path.cwd()
-    return cwd if (cwd / "examples").is_dir() else here
+def examples_dir() -> Path:
+    """The folder of the shipped scenes (``room.toml``, ``verification/``, ``validation/``, ...).
+
+    >>> (examples_dir() / "room.toml").is_file()
+    True
+    """
+    return Path(str(files("crowdfv.examples")))

@@ -25,7 +25,7 @@ loops evaluate both sides of a select.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from ._jit import njit
 
 
 @njit(cache=True, error_model="numpy")

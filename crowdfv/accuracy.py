@@ -25,11 +25,11 @@ import numpy as np
 from . import verification as ref
 from .scene import PRESETS, load_scene
 from .simulation import Simulation, single_threaded_blas
-from ._paths import repo_root
+from ._paths import examples_dir
 
 __all__ = ["pareto_front", "measure", "CONFIGS", "bench_accuracy", "ACCURACY_COLUMNS"]
 
-ROOT = repo_root()
+EXAMPLES = examples_dir()
 ACCURACY_COLUMNS = ("scene", "scheme", "limiter", "cells_across", "cell", "cfl", "steps", "seconds", "error",
                     "pareto")
 
@@ -48,9 +48,9 @@ SCHEMES = (Scheme("upwind"), Scheme("muscl", "minmod"), Scheme("muscl", "mc"))
 CFLS = (1.0, 0.5, 0.25)
 #: cells across each scene (full study, quick study)
 CONFIGS = {
-    "annulus": {"path": ROOT / "examples" / "verification" / "annulus.toml", "size": 2.0,
+    "annulus": {"path": EXAMPLES / "verification" / "annulus.toml", "size": 2.0,
                 "levels": (50, 100, 200), "quick": (20, 40)},
-    "room": {"path": ROOT / "examples" / "room.toml", "size": 10.2, "levels": (51, 102, 204), "quick": (51,),
+    "room": {"path": EXAMPLES / "room.toml", "size": 10.2, "levels": (51, 102, 204), "quick": (51,),
              "t_end": 20.0, "every": 0.25},
 }
 

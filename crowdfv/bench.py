@@ -17,11 +17,11 @@ from . import congestion as cg
 from .scene import load_scene
 from .simulation import Simulation, single_threaded_blas
 from .transport import upwind
-from ._paths import repo_root
+from ._paths import examples_dir
 
 __all__ = ["bench_step", "hall_scene", "congested_state"]
 
-HALL = repo_root() / "examples" / "hall.toml"
+HALL = examples_dir() / "hall.toml"
 
 
 def hall_scene(n, path=HALL):
@@ -104,7 +104,7 @@ def bench_memory(*, n=2000, steps=5, out=print):
     return row
 
 
-ROOM = repo_root() / "examples" / "room.toml"
+ROOM = examples_dir() / "room.toml"
 
 
 def bench_longrun(*, steps=10_000, cell=0.2, out=print):

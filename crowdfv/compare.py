@@ -221,7 +221,11 @@ def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_han
     t_ca_wall = time.perf_counter() - t1
 
     ts = fv.timeseries
-    table = comparison_table(ts["t"], ts["evacuated"], ca_runs[0].t, [r.evacuated for r in ca_runs])
+    # the continuum's run ends once everyone is out (run.stop_when_evacuated): its count is held
+    # from there on, at the scene's remaining output times, while the automaton may still be running
+    t_tab = np.union1d(ts["t"], fv.simulation.output_times())
+    table = comparison_table(t_tab, np.interp(t_tab, ts["t"], ts["evacuated"]), ca_runs[0].t,
+                             [r.evacuated for r in ca_runs])
     m0 = float(fv.summary["initial_mass"])
     fv_times = fv.summary["evacuation_times"]
     ca_stats = {k: _time_stats([r.evacuation_times[k] for r in ca_runs]) for k in EVACUATION_KEYS}

@@ -140,12 +140,16 @@ class Desired:
 class RunParams:
     t_end: float
     preset: str | None = None
-    cfl: float = 0.5
+    #: the defaults are the ``fast`` preset (first order at the largest stable step, on the measured
+    #: Pareto front of ``crowdfv bench accuracy``); see the README for why not ``balanced``
+    cfl: float = 1.0
     scheme: str = "upwind"
-    limiter: str = "minmod"
+    limiter: str = "mc"
     output_every: float = 1.0
     #: fraction of the initial crowd that may remain for "100 % evacuated"
     evacuated_tolerance: float = 1e-4
+    #: end the run once everyone is out (``t_end`` stays the upper limit); false: run to ``t_end``
+    stop_when_evacuated: bool = True
     #: how many times a step may halve dt before the run stops with an error
     max_dt_halvings: int = 8
     #: the continuum grid's cell is domain.cell / refine
@@ -259,11 +263,12 @@ _SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
     "run": {
         "t_end": ("nonneg", _REQUIRED),
         "preset": ("choice_or_none", tuple(PRESETS), None),
-        "cfl": ("cfl", 0.5),
+        "cfl": ("cfl", 1.0),
         "scheme": ("choice", SCHEMES, "upwind"),
-        "limiter": ("choice", LIMITERS, "minmod"),
+        "limiter": ("choice", LIMITERS, "mc"),
         "output_every": ("pos", 1.0),
         "evacuated_tolerance": ("fraction", 1e-4),
+        "stop_when_evacuated": ("bool", True),
         "max_dt_halvings": ("int", 8),
         "refine": ("posint", 1),
     },

@@ -420,14 +420,25 @@ class Simulation:
                 self.evacuation_times[lvl] = self.t - dt + s * dt
         self._prev_frac = frac
 
-    def advance_to(self, t_target, *, on_step=None):
-        """Step until ``t == t_target`` (the last step is shortened to land on it)."""
+    def advance_to(self, t_target, *, on_step=None, until=None):
+        """Step until ``t == t_target`` (the last step is shortened to land on it).
+
+        ``until``: a predicate of the simulation, asked after every step; when it is true the
+        simulation stops there, before ``t_target``.
+        """
         while self.t < t_target - 1e-12 * max(1.0, t_target):
             self.step(dt=t_target - self.t)
             if on_step is not None:
                 on_step(self)
+            if until is not None and until(self):
+                return
         if self.t > t_target - 1e-9 * max(1.0, t_target):
             self.t = max(self.t, float(t_target))  # snap the round-off of the last step
+
+    @property
+    def evacuated_all(self):
+        """True once everyone is out (within ``run.evacuated_tolerance``) through an exit."""
+        return self.has_exits and self.initial_mass > 0 and self.evacuation_times[1.0] is not None
 
     # ------------------------------------------------------------------
     # the loop
@@ -543,6 +554,10 @@ class Simulation:
     def run(self, handlers=(), *, progress=False, checkpoint=None, resume=None, stop=None) -> Result:
         """Run to ``run.t_end``, calling every handler at each output time.
 
+        With ``run.stop_when_evacuated`` (the default) the run ends as soon as everyone is out
+        (within ``run.evacuated_tolerance``), with a last output row at that time;
+        ``summary["stopped"]`` says why it ended (``"evacuated"``, ``"t_end"`` or ``"interrupted"``).
+
         A handler has ``start(sim)``, ``output(sim, row)`` and ``finish(sim, summary)``,
         and optionally ``state()`` / ``restore(sim, state)`` for checkpoints.
 
@@ -600,9 +615,13 @@ class Simulation:
                 todo = [t for t in self.output_times() if t > rows[-1]["t"] + 1e-12]
             else:
                 todo = [self.t] + [t for t in self.output_times() if t > self.t + 1e-12]
+            # nothing left to do once everyone is out: the scene has no later events
+            done = (lambda sim: sim.evacuated_all) if self.scene.run.stop_when_evacuated else None
             try:
                 for t_out in todo:
-                    self.advance_to(t_out, on_step=tick)
+                    if done is not None and rows and done(self):
+                        break
+                    self.advance_to(t_out, on_step=tick, until=done)
                     row = self.row(rows[-1] if rows else None)
                     rows.append(row)
                     for h in handlers:
@@ -613,6 +632,9 @@ class Simulation:
             bar.close()
         summary = self.summary(elapsed())
         summary["interrupted"] = interrupted
+        summary["stopped"] = ("interrupted" if interrupted else
+                              "evacuated" if done is not None and self.evacuated_all and self.t < self.scene.run.t_end
+                              else "t_end")
         for h in handlers:
             h.finish(self, summary)
         ts = {k: np.array([r[k] for r in rows]) for k in TIMESERIES_COLUMNS}

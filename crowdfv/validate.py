@@ -58,7 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from .scene import SceneError, load_scene
-from ._paths import repo_root
+from ._paths import examples_dir
 
 __all__ = [
     "DATA_FILE", "default_data_path", "read_kretz", "fit_capacity", "crossing_time", "steady_flow", "peak_flow",
@@ -67,12 +67,13 @@ __all__ = [
     "write_standard", "KRETZ_COLUMNS", "STANDARD_COLUMNS", "FLOW_WINDOW",
 ]
 
-ROOT = repo_root()
+EXAMPLES = examples_dir()
 #: the bottleneck scene template of ``crowdfv validate kretz``
-BOTTLENECK_TOML = ROOT / "examples" / "validation" / "bottleneck.toml"
+BOTTLENECK_TOML = EXAMPLES / "validation" / "bottleneck.toml"
 #: the scenes of ``crowdfv validate standard``
-STANDARD_DIR = ROOT / "examples" / "standard"
-#: the measured flows, looked for in ``../shared/data/`` next to the repository
+STANDARD_DIR = EXAMPLES / "standard"
+#: the measured flows (Kretz, Grünebohm & Schreckenberg, J. Stat. Mech. 2006 P10014), shipped in
+#: ``examples/validation/`` (package data)
 DATA_FILE = "kretz2006_bottleneck_flow.tsv"
 #: evacuated fractions between which :func:`steady_flow` takes the slope
 FLOW_WINDOW = (0.1, 0.6)
@@ -85,8 +86,8 @@ _ALIGN = 0.4             # corridor edges lie on multiples of this (the automato
 
 
 def default_data_path() -> Path:
-    """``../shared/data/kretz2006_bottleneck_flow.tsv`` relative to the repository root."""
-    return Path(__file__).resolve().parents[2] / "shared" / "data" / DATA_FILE
+    """The shipped measured flows, ``examples/validation/kretz2006_bottleneck_flow.tsv``."""
+    return EXAMPLES / "validation" / DATA_FILE
 
 
 def _version():

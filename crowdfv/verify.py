@@ -30,11 +30,11 @@ import numpy as np
 from . import verification as ref
 from .scene import load_scene
 from .simulation import Simulation, single_threaded_blas
-from ._paths import repo_root
+from ._paths import examples_dir
 
 __all__ = ["CASES", "Case", "run_case", "convergence_study", "format_table", "observed_orders", "METRICS"]
 
-VERIFICATION_DIR = repo_root() / "examples" / "verification"
+VERIFICATION_DIR = examples_dir() / "verification"
 METRICS = ("L1", "front", "evac", "W1")
 #: errors below this are round-off (upwind at cfl 1 in 1D is exact): no order is computed from them
 ROUND_OFF = 1e-10

@@ -62,26 +62,38 @@ def test_a_jam_forms_upstream_of_a_capped_door_and_not_without_the_cap():
     np.testing.assert_allclose(loose.timeseries["evacuated"], free.timeseries["evacuated"], rtol=0, atol=1e-9)
 
 
-def test_an_uncapped_run_is_the_seed_model_to_the_last_digit(tmp_path):
-    """The time series of the room equals, to the last digit, the one recorded for the uncapped model.
+def test_an_uncapped_run_is_the_seed_model(tmp_path):
+    """The time series of the room matches the one recorded for the uncapped (seed) model.
 
-    The golden file was written before door capacities existed and rewritten once, when the
-    projection moved onto a working set around the packed zone (the sums changed order: at most
-    1.4e-14 persons apart in ``evacuated``, 1.3e-16 in ``mass_error``). The ``lcp_iterations``
-    column (solver effort, not a model output) is left out of the comparison: the predictor's
-    tuning changes it and nothing else.
+    The reference file was written before door capacities existed, on another machine. What it
+    pins is physics, not round-off: every density, mass and area column within a relative 1e-9
+    (round-off differences between CPUs, BLAS or numba versions are about 1e-14), the step counts
+    exactly, and the KKT residual below the solver's bound (its last bits are round-off). The
+    ``lcp_iterations`` column (solver effort, not a model output) is left out.
     """
-    sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.2", "run.t_end=15"])
+    sc = load_scene(ROOT / "examples" / "room.toml",
+                    overrides=["domain.cell=0.2", "run.t_end=15", "run.stop_when_evacuated=false",
+                               "run.scheme=upwind", "run.cfl=0.5"])
     res = simulate(sc, out_dir=tmp_path)
     assert res.summary["components"]["door_capacity"] is False
     golden = ROOT / "tests" / "data" / "room_uncapped_h0.2_t15.csv"
 
-    def physics(path):  # every column, as written, but the solver's effort
-        rows = [line.split(",") for line in path.read_text().splitlines()]
-        drop = rows[0].index("lcp_iterations")
-        return [row[:drop] + row[drop + 1:] for row in rows]
+    def table(path):
+        lines = path.read_text().splitlines()
+        names = lines[0].split(",")
+        return names, np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
 
-    assert physics(tmp_path / "timeseries.csv") == physics(golden)
+    names, got = table(tmp_path / "timeseries.csv")
+    ref_names, ref = table(golden)
+    assert names[:len(ref_names)] == ref_names and got.shape[0] == ref.shape[0]
+    col = {n: k for k, n in enumerate(ref_names)}
+    for name in ("steps", "pressure_steps"):
+        np.testing.assert_array_equal(got[:, col[name]], ref[:, col[name]], err_msg=name)
+    mass = ref[0, col["inside"]]
+    for name in ("t", "inside", "evacuated", "congested_area", "max_density", "exit_flow", "dt"):
+        np.testing.assert_allclose(got[:, col[name]], ref[:, col[name]], rtol=1e-9, atol=1e-9 * mass, err_msg=name)
+    assert np.abs(got[:, col["mass_error"]]).max() < 1e-13
+    assert got[:, col["kkt_residual"]].max() <= 1e-10 * sc.crowd.max_density
 
 
 def test_a_capacity_that_never_binds_gives_the_uncapped_result():

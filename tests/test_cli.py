@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -14,11 +15,14 @@ from crowdfv.output import read_timeseries
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
 CONTRACT = ["t", "inside", "evacuated", "congested_area", "max_density"]
+#: commands and examples run from a folder outside the checkout, as a user runs them (from the
+#: checkout's root, Python would find the source tree first and hide a broken installation)
+ELSEWHERE = Path(tempfile.gettempdir())
 
 
 def run_cli(*args):
     return subprocess.run([sys.executable, "-m", "crowdfv", *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=300)
+                          cwd=ELSEWHERE, timeout=300)
 
 
 def test_run_writes_the_documented_outputs(tmp_path):
@@ -95,7 +99,7 @@ def test_shipped_scenes_run_on_a_coarse_grid(scene, tmp_path):
 
 def test_the_own_the_loop_example_runs():
     r = subprocess.run([sys.executable, str(EXAMPLES / "own_the_loop.py"), "--cell", "0.25", "--t-end", "6"],
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=300, cwd=ELSEWHERE)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.strip().splitlines()
     assert lines[0].split()[0] == "t" and len(lines) == 1 + 6 + 1
@@ -109,7 +113,7 @@ def test_the_plot_example_writes_a_png(tmp_path):
     assert r.returncode == 0, r.stderr
     fig = tmp_path / "snap.png"
     r = subprocess.run([sys.executable, str(EXAMPLES / "plot_room.py"), str(out), "--out", str(fig),
-                        "--times", "1", "3"], capture_output=True, text=True, timeout=300)
+                        "--times", "1", "3"], capture_output=True, text=True, timeout=300, cwd=ELSEWHERE)
     assert r.returncode == 0, r.stderr
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and fig.stat().st_size > 5000
 
@@ -174,13 +178,3 @@ def test_bench_perf_command_at_a_small_size(capsys):
     for r in rows:
         assert r["packed_percent"] > 5 and r["active_set_its"] >= 1 and r["peak_rss_mb"] > 0
         assert r["kernel_ms"] > 0 and r["upwind_kernel_ms"] > 0
-
-
-def test_scenes_are_found_from_a_checkout_without_an_editable_install(tmp_path, monkeypatch):
-    from crowdfv import _paths
-
-    monkeypatch.setattr(_paths, "__file__", str(tmp_path / "site-packages" / "crowdfv" / "_paths.py"))
-    monkeypatch.chdir(tmp_path)
-    assert _paths.repo_root() == tmp_path / "site-packages"  # no examples/ anywhere: the package's parent
-    (tmp_path / "examples").mkdir()
-    assert _paths.repo_root() == tmp_path  # a checkout's examples/, from its folder

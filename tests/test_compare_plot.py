@@ -37,11 +37,14 @@ def test_compare_writes_both_models_and_the_comparison(ensemble):
     assert header == "t,evacuated_fv,evacuated_ca_mean,evacuated_ca_std,difference"
     tab = read_timeseries(out / "comparison.csv")
     fv = read_timeseries(out / "fv" / "timeseries.csv")
-    np.testing.assert_allclose(tab["t"], fv["t"])
-    np.testing.assert_allclose(tab["evacuated_fv"], fv["evacuated"], rtol=1e-9)
+    # the continuum stops once everyone is out; the table goes on at the output times to t_end
+    # with the continuum's last count held, while the automaton still runs
+    assert fv["t"][-1] < 30.0 and tab["t"][-1] == 30.0 and all(np.isclose(tab["t"], t, rtol=1e-9).any() for t in fv["t"])
+    np.testing.assert_allclose(np.interp(fv["t"], tab["t"], tab["evacuated_fv"]), fv["evacuated"], rtol=1e-9)
+    np.testing.assert_allclose(tab["evacuated_fv"][tab["t"] > fv["t"][-1] + 1e-6], fv["evacuated"][-1], rtol=1e-9)
     np.testing.assert_allclose(tab["difference"], tab["evacuated_fv"] - tab["evacuated_ca_mean"], atol=1e-6)  # 10 digits
     ens = read_timeseries(out / "ca" / "ensemble.csv")
-    np.testing.assert_allclose(tab["evacuated_ca_mean"], np.interp(fv["t"], ens["t"], ens["mean_evacuated"]),
+    np.testing.assert_allclose(tab["evacuated_ca_mean"], np.interp(tab["t"], ens["t"], ens["mean_evacuated"]),
                                rtol=1e-8)
     assert tab["evacuated_ca_std"].max() > 0                       # three seeds differ
 

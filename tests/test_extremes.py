@@ -94,7 +94,8 @@ def test_a_three_by_three_floor():
 
 
 def test_to_the_end_of_evacuation_and_no_drift_afterwards():
-    sc = scene(crowd={"group": [{"rect": [0, 0, 3, 3], "density": 0.9}]}, run={"t_end": 40.0, "output_every": 5.0})
+    sc = scene(crowd={"group": [{"rect": [0, 0, 3, 3], "density": 0.9}]},
+               run={"t_end": 40.0, "output_every": 5.0, "stop_when_evacuated": False})
     res = simulate(sc)
     ts = res.timeseries
     t100 = res.summary["evacuation_times"]["100%"]
@@ -108,9 +109,29 @@ def test_to_the_end_of_evacuation_and_no_drift_afterwards():
     check_state(res.simulation)
 
 
-def test_targets_without_exits_pack_and_stay():
+def test_a_run_ends_once_everyone_is_out_with_a_last_row_then():
+    sc = scene(crowd={"group": [{"rect": [0, 0, 3, 3], "density": 0.9}]}, run={"t_end": 40.0, "output_every": 5.0})
+    res = simulate(sc)
+    ts, s = res.timeseries, res.summary
+    t100 = s["evacuation_times"]["100%"]
+    assert s["stopped"] == "evacuated" and t100 < ts["t"][-1] < 40.0
+    assert ts["t"][-1] == s["t"] == res.simulation.t and np.all(np.diff(ts["t"]) > 0)
+    assert ts["inside"][-1] <= 1e-4 * ts["inside"][0]
+    np.testing.assert_allclose(ts["t"][:-1], 5.0 * np.arange(ts["t"].size - 1))
+    # the fixed horizon on request: the same rows up to the stop, then on to t_end
+    full = simulate(sc.replace(run__stop_when_evacuated=False))
+    assert full.summary["stopped"] == "t_end" and full.timeseries["t"][-1] == 40.0
+    np.testing.assert_array_equal(full.timeseries["evacuated"][:ts["t"].size - 1], ts["evacuated"][:-1])
+    # no exits: nothing to stop for
+    closed = simulate(scene(domain={"exit": []}, crowd={"group": [{"rect": [0, 0, 4, 3], "density": 0.3}]},
+                            desired={"targets": [{"point": [2.0, 1.5]}]}, run={"t_end": 3.0}))
+    assert closed.summary["stopped"] == "t_end" and closed.timeseries["t"][-1] == 3.0
+
+
+@pytest.mark.parametrize("cfl", [0.5, 1.0])
+def test_targets_without_exits_pack_and_stay(cfl):
     sc = scene(domain={"exit": []}, crowd={"group": [{"rect": [0, 0, 4, 3], "density": 0.3}]},
-               desired={"targets": [{"point": [2.0, 1.5]}]}, run={"t_end": 12.0})
+               desired={"targets": [{"point": [2.0, 1.5]}]}, run={"t_end": 12.0, "scheme": "upwind", "cfl": cfl})
     sim = run_checked(sc, until=10.0)
     packed = sim.congested_area
     rho = sim.rho.copy()

@@ -30,7 +30,12 @@ def write(tmp_path, text, name="scene.toml"):
 def test_defaults_and_resolved_parameters(tmp_path):
     s = load_scene(write(tmp_path, BASE))
     assert s.crowd.max_density == 1.0 and s.crowd.speed == 1.0
-    assert s.run.cfl == 0.5 and s.run.scheme == "upwind" and s.run.output_every == 1.0
+    # the defaults: the fast preset (crowdfv bench accuracy: cfl 1 is on the Pareto front), MC for muscl
+    from crowdfv.scene import PRESETS
+
+    assert (s.run.scheme, s.run.cfl, s.run.refine) == tuple(PRESETS["fast"][k] for k in ("scheme", "cfl", "refine"))
+    assert s.run.limiter == PRESETS["balanced"]["limiter"] == "mc"
+    assert s.run.output_every == 1.0 and s.run.stop_when_evacuated is True
     d = s.to_dict()
     assert d["domain"]["exit"] == [{"rect": [3.75, 0.5, 4.0, 1.5]}]
     assert d["crowd"]["group"] == [{"rect": [0.0, 0.0, 2.0, 2.0], "density": 0.5}]

@@ -16,7 +16,6 @@ from crowdfv.scene import load_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = val.default_data_path()
-needs_data = pytest.mark.skipif(not DATA.is_file(), reason=f"{DATA} is not here")
 
 
 def read_results(path):
@@ -55,7 +54,6 @@ def test_every_measured_width_is_represented_exactly_and_the_automaton_rounds_do
     assert val.door_width(build_grid(val.bottleneck_scene(0.4, cell=0.2))) == pytest.approx(0.4)
 
 
-@needs_data
 def test_the_data_file_reads_and_the_closed_form_fit():
     b, j = val.read_kretz(DATA)
     assert b.size == j.size == 20 and b.min() == 0.4 and b.max() == 1.2
@@ -86,7 +84,6 @@ def test_flow_measures():
 # ----------------------------------------------------------------------------
 # the quick variants, end to end
 # ----------------------------------------------------------------------------
-@needs_data
 def test_validate_kretz_quick(tmp_path, capsys):
     out = tmp_path / "kretz"
     assert main(["validate", "kretz", "--quick", "--out", str(out)]) == 0

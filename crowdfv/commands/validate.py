@@ -24,8 +24,8 @@ def add_parser(sub):
     v.add_argument("--out", type=Path, default=None,
                    help="output folder (kretz: default results/kretz; standard: no files unless given)")
     v.add_argument("--data", type=Path, default=None, metavar="PATH",
-                   help="kretz: the measured flows (default ../shared/data/kretz2006_bottleneck_flow.tsv "
-                        "next to the repository)")
+                   help="kretz: the measured flows (default: the shipped "
+                        "examples/validation/kretz2006_bottleneck_flow.tsv)")
     v.add_argument("--runs", type=positive_int, default=None,
                    help="automaton runs (seeds 0, 1, ...) per scene (kretz: 5, quick 2; standard: 3, quick 1)")
     v.add_argument("--case", action="append", default=None, metavar="NAME",
