@@ -39,13 +39,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import congestion as cg
-from . import transport as tr
+from .transport import scheme_for, stable_dt
 from .desired import face_velocity, scene_distance
 from .fronts import PACKED_FRACTION, track_fronts
 from .grid import build_grid, initial_density
 from .scene import Scene
 
-__all__ = ["Simulation", "StepInfo", "Result", "SolverError", "simulate", "Checkpointer", "Interrupted", "scheme_for", "TIMESERIES_COLUMNS",
+__all__ = ["Simulation", "StepInfo", "Result", "SolverError", "simulate", "Checkpointer", "Interrupted", "TIMESERIES_COLUMNS",
            "EVACUATION_LEVELS"]
 
 #: columns of ``timeseries.csv`` (the first five are the contract)
@@ -83,18 +83,6 @@ class RowValues:
 
 class SolverError(RuntimeError):
     """The step could not keep 0 <= rho <= rho_max even with the smallest allowed dt."""
-
-
-def scheme_for(run):
-    """The transport kernel a ``[run]`` table names (``scheme``, ``limiter``).
-
-    >>> from crowdfv.scene import RunParams
-    >>> scheme_for(RunParams(t_end=1.0, scheme="muscl", limiter="vanleer")).__name__
-    'muscl_vanleer'
-    """
-    if run.scheme == "upwind":
-        return tr.upwind
-    return tr.make_muscl(tr.LIMITERS[run.limiter])
 
 
 @functools.lru_cache(maxsize=1)
@@ -172,8 +160,8 @@ class Simulation:
         self.lcp_solver = lcp_solver or cg.active_set
         self.fallback_solver = fallback_solver or cg.policy_iteration
         self.inner = inner or cg.auto_inner
-        self.dt_stable = tr.stable_dt(self.ux, self.uy, grid.h, cfl=scene.run.cfl,
-                                      cfl_factor=getattr(self.transport, "cfl_factor", 0.5))
+        self.dt_stable = stable_dt(self.ux, self.uy, grid.h, cfl=scene.run.cfl,
+                                   cfl_factor=getattr(self.transport, "cfl_factor", 0.5))
         self.has_exits = bool(grid.exit.any())
         capped = grid.capped
         self._capped = np.flatnonzero(capped.ravel())  # flat indices: exits are few cells, fancy-index them

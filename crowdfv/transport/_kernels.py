@@ -3,7 +3,7 @@
 Plain functions on C-contiguous arrays (``rho`` ``(ny, nx)`` float64, ``ux`` ``(ny, nx + 1)``,
 ``uy`` ``(ny + 1, nx)``, the open-face masks of the face shapes as bool), the compiled twins of
 :func:`crowdfv.transport.upwind` and of the numpy MUSCL-Hancock step of
-:func:`crowdfv.transport.make_muscl` (``_hancock_step``): the same operations in the same order,
+:func:`crowdfv.transport.make_muscl` (:mod:`crowdfv.transport.hancock`): the same operations in the same order,
 so the same result bit for bit (up to the sign of a zero). The callers in
 :mod:`crowdfv.transport` check and convert the arguments; these kernels do not (numba does not
 check bounds). Boundary faces (first and last column of ``ux``, row of ``uy``) carry nothing:
@@ -25,7 +25,7 @@ loops evaluate both sides of a select.
 from __future__ import annotations
 
 import numpy as np
-from ._jit import njit
+from .._jit import njit
 
 
 @njit(cache=True, error_model="numpy")
