@@ -5,6 +5,7 @@ import pytest
 
 from crowdfv import transport as tr
 from crowdfv.transport import _kernels as tk
+from crowdfv.simulation import Simulation
 from crowdfv.transport import hancock, limiters, schemes
 from tests.test_transport import _random_case
 
