@@ -17,35 +17,17 @@ Examples
 from __future__ import annotations
 
 import json
-import math
-
 import numpy as np
 
 from crowdfv.output import atomic_open as atomic_write
-from crowdfv.output import json_default
+from crowdfv.output import TABLE, json_default, write_table
 
 __all__ = ["atomic_write", "write_csv", "write_json", "write_npz", "package_version"]
 
 
-def _fmt(v):
-    if v is None:
-        return "nan"
-    if isinstance(v, (bool, np.bool_)):
-        return str(int(v))
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    v = float(v)
-    if not math.isfinite(v):
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    return f"{v:.10g}"
-
-
 def write_csv(path, header, rows):
     """Write a CSV table; ``None`` and NaN are written as ``nan``, floats with 10 significant digits."""
-    with atomic_write(path) as fh:
-        fh.write(",".join(header) + "\n")
-        for row in rows:
-            fh.write(",".join(_fmt(v) for v in row) + "\n")
+    write_table(path, header, rows, style=TABLE)
 
 
 def write_json(path, data):

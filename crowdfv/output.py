@@ -19,15 +19,17 @@ from __future__ import annotations
 import contextlib
 import csv
 import json
+import math
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 __all__ = ["TimeseriesCSV", "FieldsNPZ", "FrontsNPZ", "SummaryJSON", "standard_handlers", "atomic_write",
-           "atomic_path", "atomic_open", "json_default",
-           "read_timeseries"]
+           "atomic_path", "atomic_open", "json_default", "CSVStyle", "format_value", "write_table",
+           "EXACT", "TABLE", "REPORT", "read_timeseries"]
 
 
 def _file_mode():
@@ -81,6 +83,87 @@ def atomic_write(path, write):
         write(tmp)
 
 
+@dataclass(frozen=True)
+class CSVStyle:
+    """How :func:`format_value` writes a value into a CSV cell.
+
+    Parameters
+    ----------
+    digits : int, optional
+        Significant digits of a float (``format(v, f".{digits}g")``); None: the
+        shortest text that reads back as the same float (``repr``).
+    none : str
+        The cell of a missing value (``None``).
+    true, false : str
+        The cells of a boolean.
+    nonfinite : str, optional
+        One text for every NaN and infinity; None: ``nan``, ``inf``, ``-inf``.
+    """
+
+    digits: int | None = None
+    none: str = "nan"
+    true: str = "1"
+    false: str = "0"
+    nonfinite: str | None = None
+
+
+#: time series read back as the same floats (``timeseries.csv`` of the continuum)
+EXACT = CSVStyle()
+#: tables of 10 significant digits (the automaton, ``crowdfv compare``)
+TABLE = CSVStyle(digits=10)
+#: reports: blanks for missing values, PASS / FAIL, every non-finite float as ``nan``
+REPORT = CSVStyle(digits=10, none="", true="PASS", false="FAIL", nonfinite="nan")
+
+
+def format_value(v, style=EXACT):
+    """The CSV cell of ``v``: the one value formatter of every table the package writes.
+
+    Integers as integers, floats as ``style`` says, text as it is (in double
+    quotes when it holds a comma or a double quote).
+
+    >>> [format_value(v) for v in (3, np.int64(4), 0.1, float("inf"), True)]
+    ['3', '4', '0.1', 'inf', '1']
+    >>> [format_value(v, TABLE) for v in (None, 1 / 3, float("-inf"))]
+    ['nan', '0.3333333333', '-inf']
+    >>> [format_value(v, REPORT) for v in (None, False, float("inf"), "a, b", "room")]
+    ['', 'FAIL', 'nan', '"a, b"', 'room']
+    """
+    if v is None:
+        return style.none
+    if isinstance(v, (bool, np.bool_)):
+        return style.true if v else style.false
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, str):
+        return f'"{v}"' if ("," in v or '"' in v) else v
+    v = float(v)
+    if not math.isfinite(v):
+        if style.nonfinite is not None:
+            return style.nonfinite
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    return repr(v) if style.digits is None else format(v, f".{style.digits}g")
+
+
+def write_table(path, columns, rows, *, style=TABLE, comments=()):
+    """Write a CSV table atomically: ``# `` comment lines, the header, then one line per row.
+
+    Every cell goes through :func:`format_value` with ``style``.
+
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     p = pathlib.Path(d) / "t.csv"
+    ...     write_table(p, ["t", "n"], [[0.0, 3], [0.5, None]], comments=["made by a doctest"])
+    ...     p.read_text().splitlines()
+    ['# made by a doctest', 't,n', '0,3', '0.5,nan']
+    """
+    with atomic_open(path) as fh:
+        for line in comments:
+            fh.write(f"# {line}\n")
+        fh.write(",".join(columns) + "\n")
+        for row in rows:
+            fh.write(",".join(format_value(v, style) for v in row) + "\n")
+
+
 def _meta(sim):
     from .simulation import _version
 
@@ -108,7 +191,7 @@ class TimeseriesCSV:
         self._rows = 0
 
     def output(self, sim, row):
-        self._writer.writerow([_fmt(row[c]) for c in self.columns])
+        self._writer.writerow([format_value(row[c], EXACT) for c in self.columns])
         self._fh.flush()
         self._rows += 1
 
@@ -132,12 +215,6 @@ class TimeseriesCSV:
         if self._fh is not None:
             self._fh.close()
             self._fh = None
-
-
-def _fmt(v):
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    return repr(float(v))
 
 
 def read_timeseries(path):

@@ -564,33 +564,12 @@ def format_kretz(result) -> str:
     return "\n".join(lines)
 
 
-def _comment_header(fh, result_or_meta, command):
-    fh.write(f"# crowdfv {result_or_meta['version']}: {command}\n")
-    fh.write(f"# parameters: {json.dumps(result_or_meta['parameters'], default=str)}\n")
-
-
-def _fmt(v):
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return "PASS" if v else "FAIL"
-    if isinstance(v, float):
-        return "nan" if not math.isfinite(v) else f"{v:.10g}"
-    text = str(v)
-    return f'"{text}"' if ("," in text or '"' in text) else text
-
-
 def _write_csv(path, meta, command, columns, rows):
-    from .output import atomic_write
+    """A report table: ``#`` lines with the version and the parameters, then ``columns`` of ``rows`` (dicts)."""
+    from .output import REPORT, write_table
 
-    def write(tmp):
-        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-            _comment_header(fh, meta, command)
-            fh.write(",".join(columns) + "\n")
-            for r in rows:
-                fh.write(",".join(_fmt(r[k]) for k in columns) + "\n")
-
-    atomic_write(path, write)
+    comments = [f"crowdfv {meta['version']}: {command}", f"parameters: {json.dumps(meta['parameters'], default=str)}"]
+    write_table(path, columns, ([r[k] for k in columns] for r in rows), style=REPORT, comments=comments)
 
 
 def write_kretz(result, out_dir):
