@@ -244,56 +244,77 @@ def _to_plain(obj):
 _REQUIRED = object()
 _SHAPE_KEYS = ("rect", "disk", "polygon", "point")
 
-# kind names: "float", "pos", "nonneg", "int", "bool", "str", "bounds", "path", "shapes:<extra>", "choice:<a|b>"
-_SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
+# kind names: "float", "pos", "nonneg", "int", "bool", "str", "bounds", "path", "shapes:<extra>", "choice:<a|b>";
+# a key's default is the default of its field in the section's dataclass (:data:`_CLASSES`)
+_SECTIONS: dict[str, dict[str, str | tuple[str, tuple]]] = {
     "domain": {
-        "bounds": ("bounds", _REQUIRED),
-        "cell": ("pos", _REQUIRED),
-        "floor": ("shapes", ()),
-        "wall": ("shapes", ()),
-        "exit": ("shapes:capacity", ()),
-        "map": ("path", None),
+        "bounds": "bounds",
+        "cell": "pos",
+        "floor": "shapes",
+        "wall": "shapes",
+        "exit": "shapes:capacity",
+        "map": "path",
     },
     "crowd": {
-        "max_density": ("pos", 1.0),
-        "speed": ("pos", 1.0),
-        "group": ("shapes:density", ()),
+        "max_density": "pos",
+        "speed": "pos",
+        "group": "shapes:density",
     },
-    "desired": {"targets": ("shapes:point", ())},
+    "desired": {"targets": "shapes:point"},
     "run": {
-        "t_end": ("nonneg", _REQUIRED),
-        "preset": ("choice_or_none", tuple(PRESETS), None),
-        "cfl": ("cfl", 1.0),
-        "scheme": ("choice", SCHEMES, "upwind"),
-        "limiter": ("choice", LIMITERS, "mc"),
-        "output_every": ("pos", 1.0),
-        "evacuated_tolerance": ("fraction", 1e-4),
-        "stop_when_evacuated": ("bool", True),
-        "max_dt_halvings": ("int", 8),
-        "refine": ("posint", 1),
+        "t_end": "nonneg",
+        "preset": ("choice_or_none", tuple(PRESETS)),
+        "cfl": "cfl",
+        "scheme": ("choice", SCHEMES),
+        "limiter": ("choice", LIMITERS),
+        "output_every": "pos",
+        "evacuated_tolerance": "fraction",
+        "stop_when_evacuated": "bool",
+        "max_dt_halvings": "int",
+        "refine": "posint",
     },
-    "output": {"fields": ("bool", True), "fronts": ("bool", True)},
-    "fronts": {"smoothing": ("nonneg", 1.0), "edge_fraction": ("fraction", 0.5)},
+    "output": {"fields": "bool", "fronts": "bool"},
+    "fronts": {"smoothing": "nonneg", "edge_fraction": "fraction"},
     "ca": {
-        "cell": ("pos", 0.4),
-        "dt": ("pos_or_none", None),
-        "k_s": ("nonneg", 10.0),
-        "k_d": ("nonneg", 1.0),
-        "alpha": ("fraction", 0.3),
-        "delta": ("fraction", 0.3),
-        "friction": ("fraction", 0.0),
-        "neighbourhood": ("choice", NEIGHBOURHOODS, "von_neumann"),
-        "seed": ("int", 0),
+        "cell": "pos",
+        "dt": "pos_or_none",
+        "k_s": "nonneg",
+        "k_d": "nonneg",
+        "alpha": "fraction",
+        "delta": "fraction",
+        "friction": "fraction",
+        "neighbourhood": ("choice", NEIGHBOURHOODS),
+        "seed": "int",
     },
 }
 _REQUIRED_SECTIONS = ("domain", "run")
 
+#: the dataclass of each section
+_CLASSES = {
+    "domain": Domain,
+    "crowd": Crowd,
+    "desired": Desired,
+    "run": RunParams,
+    "output": OutputParams,
+    "fronts": FrontParams,
+    "ca": CAParams,
+}
 
-def _spec(entry):
-    """(kind, choices, default) of a schema entry."""
-    if entry[0] in ("choice", "choice_or_none"):
-        return entry[0], entry[1], entry[2]
-    return entry[0], None, entry[1]
+
+def _defaults(cls):
+    """Default of every field of a section's dataclass (:data:`_REQUIRED` where it has none)."""
+    return {f.name: _REQUIRED if f.default is dataclasses.MISSING else f.default for f in dataclasses.fields(cls)}
+
+
+#: section -> key -> default, read from the dataclasses
+_DEFAULTS = {name: _defaults(cls) for name, cls in _CLASSES.items()}
+
+
+def _spec(section, key):
+    """(kind, choices, default) of a key of a section."""
+    entry = _SECTIONS[section][key]
+    kind, choices = (entry, None) if isinstance(entry, str) else entry
+    return kind, choices, _DEFAULTS[section][key]
 
 
 def _closest(name, options):
@@ -460,8 +481,8 @@ class _Parser:
             if key not in schema:
                 self.fail(f"{name}.{key}", "unknown key" + _closest(key, schema))
         values = {}
-        for key, entry in schema.items():
-            kind, choices, default = _spec(entry)
+        for key in schema:
+            kind, choices, default = _spec(name, key)
             full = f"{name}.{key}"
             if key not in table:
                 if default is _REQUIRED:
@@ -486,17 +507,6 @@ def _describe(value):
     if isinstance(value, dict):
         return "a table"
     return f"{type(value).__name__} {value!r}"
-
-
-_CLASSES = {
-    "domain": Domain,
-    "crowd": Crowd,
-    "desired": Desired,
-    "run": RunParams,
-    "output": OutputParams,
-    "fronts": FrontParams,
-    "ca": CAParams,
-}
 
 
 def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:

@@ -1,5 +1,7 @@
 """Scene files: parsing, defaults, overrides, floor plans, and one-line errors."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -249,3 +251,25 @@ def test_refine_divides_the_cell_and_the_accurate_preset_halves_it():
     assert g.h == pytest.approx(0.1)
     with pytest.raises(SceneError, match=r"run\.refine: must be >= 1"):
         parse_scene({**base, "run": {"t_end": 1, "refine": 0}})
+
+
+def test_every_schema_key_is_a_field_of_its_dataclass_and_takes_its_default():
+    from crowdfv import scene as sc
+
+    for name, cls in sc._CLASSES.items():
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        assert list(sc._SECTIONS[name]) == list(fields), name
+        for key, f in fields.items():
+            default = sc._spec(name, key)[2]
+            assert default is sc._REQUIRED if f.default is dataclasses.MISSING else default == f.default
+    minimal = parse_scene({"domain": {"bounds": [0, 0, 1, 1], "cell": 0.5}, "run": {"t_end": 1}})
+    assert minimal.crowd == sc.Crowd() and minimal.ca == sc.CAParams() and minimal.output == sc.OutputParams()
+    assert minimal.run == sc.RunParams(t_end=1.0)
+
+
+def test_the_scene_names_exactly_the_limiters_of_the_transport():
+    from crowdfv import transport as tr
+    from crowdfv.scene import LIMITERS
+
+    assert LIMITERS == tuple(tr.LIMITERS)
+    assert all(tr.LIMITERS[name].__name__ == name for name in LIMITERS)
