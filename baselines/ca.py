@@ -100,7 +100,8 @@ from crowdfv.desired import scene_distance
 from crowdfv.grid import build_grid, initial_density
 from crowdfv.scene import Scene, SceneError
 
-from ._io import package_version, write_csv, write_json, write_npz
+from crowdfv import __version__
+from crowdfv.output import TABLE, write_json, write_npz, write_table
 
 __all__ = [
     "CASimulation",
@@ -784,7 +785,7 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
     grid = sim.grid
     summary = {
         "model": "ca",
-        "version": package_version(),
+        "version": __version__,
         "scene": scene.source,
         "parameters": scene.to_dict(),
         "seed": sim.seed,
@@ -818,21 +819,30 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
                       seed=sim.seed, evacuation_times=times, wall_seconds=wall,
                       person_updates=sim.person_updates, summary=summary, interrupted=interrupted)
     if out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        write_csv(out_dir / "timeseries.csv", TIMESERIES_COLUMNS, rows)
-        counts = np.array([len(xy) for xy, _ in frames], dtype=np.int64)
-        offsets = np.concatenate([[0], np.cumsum(counts)])
-        write_npz(out_dir / "agents.npz", t=cols[0], offsets=offsets,
-                  xy=np.concatenate([xy for xy, _ in frames]).reshape(-1, 2),
-                  id=np.concatenate([ids for _, ids in frames]).astype(np.int64), cell=np.float64(sim.h))
-        write_json(out_dir / "summary.json", summary)
-        result.out_dir = out_dir
+        result.out_dir = write_ca_outputs(out_dir, rows, frames, summary, cell=sim.h)
     if keep_frames:
         result.frames = frames
     if interrupted:
         raise KeyboardInterrupt
     return result
+
+
+def write_ca_outputs(out_dir, rows, frames, summary, *, cell):
+    """Write ``timeseries.csv``, ``agents.npz`` and ``summary.json`` of a run into ``out_dir`` (atomically).
+
+    ``rows``: tuples of :data:`TIMESERIES_COLUMNS`; ``frames``: ``(xy, ids)``
+    of every row; ``cell``: the lattice spacing. Returns ``out_dir`` as a path.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_table(out_dir / "timeseries.csv", TIMESERIES_COLUMNS, rows, style=TABLE)
+    counts = np.array([len(xy) for xy, _ in frames], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    write_npz(out_dir / "agents.npz", t=np.array([r[0] for r in rows]), offsets=offsets,
+              xy=np.concatenate([xy for xy, _ in frames]).reshape(-1, 2),
+              id=np.concatenate([ids for _, ids in frames]).astype(np.int64), cell=np.float64(cell))
+    write_json(out_dir / "summary.json", summary)
+    return out_dir
 
 
 def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
@@ -887,10 +897,12 @@ def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
     ev = np.array([res.evacuated for res in results], dtype=float)
     mean = ev.mean(axis=0)
     std = ev.std(axis=0, ddof=1) if len(results) > 1 else np.zeros_like(mean)
-    write_csv(out_dir / "ensemble.csv", ("t", "mean_evacuated", "std_evacuated"), zip(t, mean, std))
+    write_table(out_dir / "ensemble.csv", ("t", "mean_evacuated", "std_evacuated"), zip(t, mean, std), style=TABLE)
     names = list(EVACUATION_FRACTIONS)
-    write_csv(out_dir / "ensemble_times.csv", ("run", "seed", "initial_persons", *(_TIME_COLUMNS[k] for k in names)),
-              [(r, res.seed, res.n0, *(res.evacuation_times[k] for k in names)) for r, res in enumerate(results)])
+    write_table(out_dir / "ensemble_times.csv",
+                ("run", "seed", "initial_persons", *(_TIME_COLUMNS[k] for k in names)),
+                [(r, res.seed, res.n0, *(res.evacuation_times[k] for k in names)) for r, res in enumerate(results)],
+                style=TABLE)
     stats = {}
     for k in names:
         vals = np.array([res.evacuation_times[k] for res in results if res.evacuation_times[k] is not None])
@@ -901,7 +913,7 @@ def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
                     "max": float(vals.max()) if vals.size else None}
     summary = {
         "model": "ca",
-        "version": package_version(),
+        "version": __version__,
         "scene": scene.source,
         "runs": len(results),
         "runs_requested": runs,

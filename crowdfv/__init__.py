@@ -10,6 +10,7 @@ The model of Maury, Roudneff-Chupin and Santambrogio (M3AS 2010): a density
 True
 """
 
+import logging
 from importlib.metadata import PackageNotFoundError, version as _pkg_version
 
 try:
@@ -17,8 +18,12 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0+unknown"
 
+# the package logs (dt halvings, LCP fallbacks) only where the application configures logging
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
 from .scene import SceneError, load_scene, parse_scene  # noqa: E402
-from .simulation import Result, Simulation, SolverError, simulate  # noqa: E402
+from .run import Result  # noqa: E402
+from .simulation import Simulation, SolverError, simulate  # noqa: E402
 
 __all__ = ["__version__", "load_scene", "parse_scene", "SceneError", "Simulation", "simulate", "Result",
            "SolverError"]

@@ -35,12 +35,15 @@ finer grid: one person in a 3 x 3 window of 0.4 m cells is 1 / 1.44 m^2.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from . import __version__
+from .output import TABLE, write_json, write_table
+from .simulation import simulate
 
 __all__ = ["compare_scene", "coarse_grained_density", "ComparisonResult", "run_comparison", "comparison_table",
            "write_comparison", "COMPARISON_COLUMNS", "EVACUATION_KEYS"]
@@ -202,9 +205,6 @@ def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_han
 
     from baselines import ca as ca_mod
 
-    from . import __version__
-    from .simulation import simulate
-
     out = Path(out_dir)
     t0 = time.perf_counter()
     fv = simulate(scene, out_dir=out / "fv", handlers=fv_handlers, progress=progress)
@@ -275,11 +275,9 @@ def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_han
 
 def write_comparison(out_dir, table, summary):
     """Write ``comparison.csv`` (columns :data:`COMPARISON_COLUMNS`) and ``comparison.json`` atomically."""
-    from baselines._io import write_csv, write_json
-
     out = Path(out_dir)
     csv_path, json_path = out / "comparison.csv", out / "comparison.json"
-    write_csv(csv_path, COMPARISON_COLUMNS, zip(*(table[c] for c in COMPARISON_COLUMNS)))
+    write_table(csv_path, COMPARISON_COLUMNS, zip(*(table[c] for c in COMPARISON_COLUMNS)), style=TABLE)
     write_json(json_path, _finite(summary))
     return {"csv": csv_path, "json": json_path}
 
@@ -293,11 +291,3 @@ def _finite(obj):
     if isinstance(obj, (float, np.floating)) and not math.isfinite(float(obj)):
         return None
     return obj
-
-
-def read_comparison(out_dir):
-    """``(table, summary)`` of a ``crowdfv compare`` folder."""
-    from .output import read_timeseries
-
-    out = Path(out_dir)
-    return read_timeseries(out / "comparison.csv"), json.loads((out / "comparison.json").read_text(encoding="utf-8"))

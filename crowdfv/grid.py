@@ -33,7 +33,8 @@ import numpy as np
 
 from .scene import Scene, SceneError
 
-__all__ = ["Grid", "build_grid", "face_neighbours", "initial_density", "fipy_face_vector", "MAP_LEGEND", "read_floor_plan"]
+__all__ = ["Grid", "build_grid", "face_neighbours", "open_faces", "exit_cells", "initial_density", "fipy_face_vector",
+           "MAP_LEGEND", "read_floor_plan"]
 
 #: Colour legend of PNG floor plans (``[domain] map``), as in cromosim:
 #: white floor, black walls, red exits. Other colours are an error.
@@ -216,6 +217,38 @@ def face_neighbours(mask):
     out[:, 1:] |= mask[:, :-1]
     out[:, :-1] |= mask[:, 1:]
     return out
+
+
+def open_faces(floor):
+    """Faces people may cross: ``(open_x, open_y)``, the faces between two floor cells.
+
+    Shapes ``(ny, nx + 1)`` and ``(ny + 1, nx)``; the faces of the box, and
+    those next to a solid or an exit cell, are closed.
+
+    >>> ox, oy = open_faces(np.array([[True, True, False]]))
+    >>> ox.astype(int).tolist(), oy.astype(int).tolist()
+    ([[0, 1, 0, 0]], [[0, 0, 0], [0, 0, 0]])
+    """
+    ny, nx = floor.shape
+    open_x = np.zeros((ny, nx + 1), dtype=bool)
+    open_x[:, 1:-1] = floor[:, :-1] & floor[:, 1:]
+    open_y = np.zeros((ny + 1, nx), dtype=bool)
+    open_y[1:-1, :] = floor[:-1, :] & floor[1:, :]
+    return open_x, open_y
+
+
+def exit_cells(grid):
+    """Flat indices (into ``ravel()`` of a field) of the exit cells: ``(absorb, capped)``.
+
+    ``absorb``: the exits without a door capacity (they empty right after
+    the transport); ``capped``: the exits with one (see :attr:`Grid.capped`).
+
+    >>> g = Grid.from_masks([[True, True, False]], [[False, False, True]])
+    >>> [a.tolist() for a in exit_cells(g)]
+    [[2], []]
+    """
+    capped = grid.capped
+    return np.flatnonzero((grid.exit & ~capped).ravel()), np.flatnonzero(capped.ravel())
 
 
 def initial_density(scene: Scene, grid: Grid) -> np.ndarray:

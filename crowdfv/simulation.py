@@ -5,8 +5,9 @@ Data flow of one step (``Simulation.step``)::
     rho^n --transport (free, U)--> rho* --exits absorb--> --LCP projection--> rho^{n+1}
 
 The transport scheme and the LCP solver are plain functions passed in
-(defaults from the scene's ``[run]`` table); output handlers are passed to
-:meth:`Simulation.run` and called at every output time.
+(defaults from the scene's ``[run]`` table). The run loop (output times,
+handlers, progress, checkpoints, stop requests) is :mod:`crowdfv.run`;
+:meth:`Simulation.run` and :func:`simulate` call it.
 
 Examples
 --------
@@ -30,29 +31,34 @@ True
 
 from __future__ import annotations
 
-import contextlib
-import functools
+import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from . import __version__
 from . import congestion as cg
 from . import transport as tr
+from ._blas import _blas_controller, single_threaded_blas
+from .checkpoint import CHECKPOINT_NAME, Checkpointer
 from .desired import face_velocity, scene_distance
 from .fronts import PACKED_FRACTION, track_fronts
-from .grid import build_grid, initial_density
+from .grid import build_grid, exit_cells, fipy_face_vector, initial_density, open_faces
+from .output import TIMESERIES_COLUMNS, standard_handlers
+from .run import Interrupted, Result, output_times
+from .run import run as run_loop
 from .scene import Scene
 
-__all__ = ["Simulation", "StepInfo", "Result", "SolverError", "simulate", "Checkpointer", "Interrupted", "scheme_for", "TIMESERIES_COLUMNS",
-           "EVACUATION_LEVELS"]
+# Result, Interrupted (crowdfv.run), Checkpointer, CHECKPOINT_NAME (crowdfv.checkpoint), TIMESERIES_COLUMNS
+# (crowdfv.output) and single_threaded_blas (crowdfv._blas) stay importable from here, where runs meet them
+__all__ = ["Simulation", "StepInfo", "Result", "SolverError", "simulate", "Checkpointer", "Interrupted", "scheme_for",
+           "TIMESERIES_COLUMNS", "EVACUATION_LEVELS", "CHECKPOINT_NAME", "single_threaded_blas", "log_step"]
 
-#: columns of ``timeseries.csv`` (the first five are the contract)
-TIMESERIES_COLUMNS = (
-    "t", "inside", "evacuated", "congested_area", "max_density",
-    "exit_flow", "mass_error", "steps", "dt", "pressure_steps", "lcp_iterations", "kkt_residual",
-)
+log = logging.getLogger(__name__)
+
 #: evacuated fractions whose times ``summary.json`` reports
 EVACUATION_LEVELS = (0.5, 0.9, 0.99, 1.0)
 
@@ -97,23 +103,6 @@ def scheme_for(run):
     return tr.make_muscl(tr.LIMITERS[run.limiter])
 
 
-@functools.lru_cache(maxsize=1)
-def _blas_controller():
-    """threadpoolctl's view of the loaded BLAS libraries, made on first use (a limit then costs ~10 us)."""
-    from threadpoolctl import ThreadpoolController
-
-    return ThreadpoolController()
-
-
-@contextlib.contextmanager
-def single_threaded_blas():
-    """Pin BLAS to one thread for the small sparse work of a run (threadpoolctl), then restore."""
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1, user_api="blas"):
-        yield
-
-
 @dataclass(frozen=True)
 class StepInfo:
     t: float
@@ -124,19 +113,16 @@ class StepInfo:
     fallback: bool
 
 
-@dataclass
-class Result:
-    """What :meth:`Simulation.run` returns: the time series, the summary and the final state."""
+def log_step(info):
+    """Log (warnings of the ``crowdfv.simulation`` logger) what a step had to do to keep its bounds.
 
-    timeseries: dict
-    summary: dict
-    simulation: "Simulation" = field(repr=False)
-
-
-def _version():
-    from . import __version__
-
-    return __version__
+    A step that halved dt, and one whose LCP needed the fallback solver.
+    """
+    if info.halvings:
+        log.warning("t = %.6g s: dt halved %d time(s), to %.3g s, to keep 0 <= rho <= rho_max",
+                    info.t, info.halvings, info.dt)
+    if info.fallback:
+        log.warning("t = %.6g s: the LCP solver did not converge; the fallback solver projected the step", info.t)
 
 
 class Simulation:
@@ -163,11 +149,7 @@ class Simulation:
         self.rho = initial_density(scene, grid)
         self.D = scene_distance(scene, grid)
         self.ux, self.uy = face_velocity(grid, self.D, speed=scene.crowd.speed)
-        fl = grid.floor
-        self.open_x = np.zeros((grid.ny, grid.nx + 1), dtype=bool)
-        self.open_x[:, 1:-1] = fl[:, :-1] & fl[:, 1:]
-        self.open_y = np.zeros((grid.ny + 1, grid.nx), dtype=bool)
-        self.open_y[1:-1, :] = fl[:-1, :] & fl[1:, :]
+        self.open_x, self.open_y = open_faces(grid.floor)
         self.transport = transport or scheme_for(scene.run)
         self.lcp_solver = lcp_solver or cg.active_set
         self.fallback_solver = fallback_solver or cg.policy_iteration
@@ -175,9 +157,7 @@ class Simulation:
         self.dt_stable = tr.stable_dt(self.ux, self.uy, grid.h, cfl=scene.run.cfl,
                                       cfl_factor=getattr(self.transport, "cfl_factor", 0.5))
         self.has_exits = bool(grid.exit.any())
-        capped = grid.capped
-        self._capped = np.flatnonzero(capped.ravel())  # flat indices: exits are few cells, fancy-index them
-        self._absorb = np.flatnonzero((grid.exit & ~capped).ravel())
+        self._absorb, self._capped = exit_cells(grid)  # flat indices: exits are few cells, fancy-index them
         self._op = None  # the congestion operator, built on the first packed step
         self.z = None  # last LCP solution (density units), the warm start
         self._z_older = None  # the one before, for a linear extrapolation in time
@@ -225,7 +205,7 @@ class Simulation:
 
     def cell_variable(self, values, name):
         """A FiPy ``CellVariable`` on :attr:`mesh` holding a ``(ny, nx)`` field."""
-        from fipy import CellVariable
+        from fipy import CellVariable  # deferred: FiPy is slow to import and only its variables need it
 
         return CellVariable(mesh=self.mesh, value=np.ravel(values).copy(), name=name)
 
@@ -240,9 +220,7 @@ class Simulation:
     @property
     def velocity_variable(self):
         """Desired velocity U as a rank-1 FiPy ``FaceVariable`` (normal components on faces)."""
-        from fipy import FaceVariable
-
-        from .grid import fipy_face_vector
+        from fipy import FaceVariable  # deferred: FiPy is slow to import and only its variables need it
 
         ny, nx = self.grid.shape
         vx = fipy_face_vector(self.ux, np.zeros((ny + 1, nx)))
@@ -427,7 +405,7 @@ class Simulation:
         simulation stops there, before ``t_target``.
         """
         while self.t < t_target - 1e-12 * max(1.0, t_target):
-            self.step(dt=t_target - self.t)
+            log_step(self.step(dt=t_target - self.t))
             if on_step is not None:
                 on_step(self)
             if until is not None and until(self):
@@ -473,18 +451,14 @@ class Simulation:
                             smoothing=f.smoothing, edge_fraction=f.edge_fraction)
 
     def output_times(self):
-        run = self.scene.run
-        n = int(math.floor(run.t_end / run.output_every + 1e-9))
-        times = [k * run.output_every for k in range(n + 1)]
-        if run.t_end - times[-1] > 1e-9 * max(1.0, run.t_end):
-            times.append(run.t_end)
-        return times
+        """The scene's output times (:func:`crowdfv.run.output_times`)."""
+        return output_times(self.scene.run)
 
     def summary(self, wall_seconds):
         m0 = self.initial_mass
         return {
             "model": "continuum",
-            "version": _version(),
+            "version": __version__,
             "scene": self.scene.source,
             "parameters": self.scene.to_dict(),
             "grid": {"nx": self.grid.nx, "ny": self.grid.ny, "h": self.grid.h,
@@ -552,189 +526,8 @@ class Simulation:
     # the loop
     # ------------------------------------------------------------------
     def run(self, handlers=(), *, progress=False, checkpoint=None, resume=None, stop=None) -> Result:
-        """Run to ``run.t_end``, calling every handler at each output time.
-
-        With ``run.stop_when_evacuated`` (the default) the run ends as soon as everyone is out
-        (within ``run.evacuated_tolerance``), with a last output row at that time;
-        ``summary["stopped"]`` says why it ended (``"evacuated"``, ``"t_end"`` or ``"interrupted"``).
-
-        A handler has ``start(sim)``, ``output(sim, row)`` and ``finish(sim, summary)``,
-        and optionally ``state()`` / ``restore(sim, state)`` for checkpoints.
-
-        Parameters
-        ----------
-        checkpoint : Checkpointer, optional
-            Asked after every step whether a checkpoint is due (``checkpoint.due()``)
-            and then told to ``save`` the run.
-        resume : dict, optional
-            A checkpoint (:meth:`Checkpointer.load`) to continue from.
-        stop : callable, optional
-            Polled between steps; when it returns true the run saves a checkpoint,
-            writes the outputs it has and raises :class:`Interrupted`.
-        """
-        t_wall = time.perf_counter()
-        wall_before = 0.0
-        rows = []
-        bar = None
-        if resume is not None:
-            self.restore(resume["sim"])
-            rows = [dict(r) for r in resume["rows"]]
-            wall_before = resume.get("wall_seconds", 0.0)
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=self.scene.run.t_end, initial=min(self.t, self.scene.run.t_end), unit="s", delay=2.0,
-                       disable=None, leave=False,
-                       bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]")
-
-        def elapsed():
-            return wall_before + time.perf_counter() - t_wall
-
-        def save():
-            checkpoint.save(self, rows, handlers, wall_seconds=elapsed())
-
-        def tick(sim):
-            if bar is not None:
-                bar.update(min(sim.t, bar.total) - bar.n)
-            if stop is not None and stop():
-                if checkpoint is not None:
-                    save()
-                raise _Stop
-            if checkpoint is not None and checkpoint.due():
-                save()
-
-        interrupted = False
-        with single_threaded_blas():
-            for i, h in enumerate(handlers):
-                saved = resume["handlers"][i] if resume is not None and i < len(resume["handlers"]) else None
-                if saved is not None and hasattr(h, "restore"):
-                    h.restore(self, saved)
-                else:
-                    h.start(self)
-            if rows:  # resuming: the outputs after the last one written (the state may sit on one)
-                todo = [t for t in self.output_times() if t > rows[-1]["t"] + 1e-12]
-            else:
-                todo = [self.t] + [t for t in self.output_times() if t > self.t + 1e-12]
-            # nothing left to do once everyone is out: the scene has no later events
-            done = (lambda sim: sim.evacuated_all) if self.scene.run.stop_when_evacuated else None
-            try:
-                for t_out in todo:
-                    if done is not None and rows and done(self):
-                        break
-                    self.advance_to(t_out, on_step=tick, until=done)
-                    row = self.row(rows[-1] if rows else None)
-                    rows.append(row)
-                    for h in handlers:
-                        h.output(self, row)
-            except _Stop:
-                interrupted = True
-        if bar is not None:
-            bar.close()
-        summary = self.summary(elapsed())
-        summary["interrupted"] = interrupted
-        summary["stopped"] = ("interrupted" if interrupted else
-                              "evacuated" if done is not None and self.evacuated_all and self.t < self.scene.run.t_end
-                              else "t_end")
-        for h in handlers:
-            h.finish(self, summary)
-        ts = {k: np.array([r[k] for r in rows]) for k in TIMESERIES_COLUMNS}
-        result = Result(timeseries=ts, summary=summary, simulation=self)
-        if interrupted:
-            raise Interrupted(result)
-        if checkpoint is not None:
-            checkpoint.done()
-        return result
-
-
-class _Stop(Exception):
-    pass
-
-
-class Interrupted(KeyboardInterrupt):
-    """The run was stopped between two steps (``stop()`` said so); ``.result`` holds what it had."""
-
-    def __init__(self, result):
-        super().__init__(f"interrupted at t = {result.simulation.t:.6g} s")
-        self.result = result
-
-
-class Checkpointer:
-    """Saves the whole run (state, rows, handler states) to ``path`` every ``every`` seconds of wall time.
-
-    Written atomically (temporary file, then rename), with the scene's parameters and the
-    package version; :meth:`load` refuses a checkpoint of another scene.
-    """
-
-    def __init__(self, path, *, every=60.0, clock=time.monotonic):
-        from pathlib import Path
-
-        self.path = Path(path)
-        self.every = float(every)
-        self.clock = clock
-        self.last = clock()
-        self.saves = 0
-
-    def due(self):
-        return self.clock() - self.last >= self.every
-
-    def save(self, sim, rows, handlers, *, wall_seconds):
-        import pickle
-
-        from .output import atomic_write
-
-        payload = {
-            "format": 1,
-            "version": _version(),
-            "parameters": sim.scene.to_dict(),
-            "sim": sim.state(),
-            "rows": [dict(r) for r in rows],
-            "handlers": [h.state() if hasattr(h, "state") else None for h in handlers],
-            "wall_seconds": wall_seconds,
-        }
-
-        def write(tmp):
-            with open(tmp, "wb") as fh:
-                pickle.dump(payload, fh, protocol=pickle.HIGHEST_PROTOCOL)
-
-        atomic_write(self.path, write)
-        self.last = self.clock()
-        self.saves += 1
-
-    def done(self):
-        """The run finished: the checkpoint has served."""
-        self.path.unlink(missing_ok=True)
-
-    @staticmethod
-    def load(path, scene):
-        """Read a checkpoint (a pickle this package wrote: load only your own files)."""
-        import pickle
-
-        from .scene import SceneError
-
-        try:
-            with open(path, "rb") as fh:
-                payload = pickle.load(fh)
-        except FileNotFoundError:
-            raise SceneError(str(path), "", "no checkpoint to resume from (was the run started with this --out?)") \
-                from None
-        except Exception as err:  # a truncated or foreign file
-            raise SceneError(str(path), "", f"cannot read the checkpoint ({err.__class__.__name__}: {err})") from None
-        if not isinstance(payload, dict) or payload.get("format") != 1:
-            raise SceneError(str(path), "", "not a crowdfv checkpoint")
-        now = scene.to_dict()
-        if payload["parameters"] != now:
-            key = _first_difference(payload["parameters"], now)
-            raise SceneError(scene.source, key, "differs from the checkpoint's scene; resume with the same scene "
-                             "and --set options")
-        return payload
-
-
-def _first_difference(a, b, prefix=""):
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in list(a) + [k for k in b if k not in a]:
-            if a.get(k) != b.get(k):
-                return _first_difference(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else k)
-    return prefix or "scene"
+        """Run to ``run.t_end``, calling every handler at each output time: :func:`crowdfv.run.run` on this simulation."""
+        return run_loop(self, handlers, progress=progress, checkpoint=checkpoint, resume=resume, stop=stop)
 
 
 def simulate(scene: Scene, *, out_dir=None, handlers=(), progress=False, checkpoint_every=None, resume=False,
@@ -745,10 +538,6 @@ def simulate(scene: Scene, *, out_dir=None, handlers=(), progress=False, checkpo
     run goes; ``resume=True`` continues from it. ``solver_options`` go to
     :class:`Simulation` (``transport=``, ``lcp_solver=``, ...).
     """
-    from pathlib import Path
-
-    from .output import standard_handlers
-
     sim = Simulation(scene, **solver_options)
     hs = list(handlers)
     checkpoint = state = None
@@ -761,8 +550,4 @@ def simulate(scene: Scene, *, out_dir=None, handlers=(), progress=False, checkpo
             checkpoint = Checkpointer(path, every=checkpoint_every)
     elif resume or checkpoint_every is not None:
         raise ValueError("checkpoints need an out_dir")
-    return sim.run(hs, progress=progress, checkpoint=checkpoint, resume=state, stop=stop)
-
-
-#: file name of the checkpoint in an output folder
-CHECKPOINT_NAME = "checkpoint.pkl"
+    return run_loop(sim, hs, progress=progress, checkpoint=checkpoint, resume=state, stop=stop)

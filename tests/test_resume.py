@@ -98,7 +98,8 @@ def test_resume_refuses_another_scene_and_a_missing_checkpoint(tmp_path):
                        text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 2 and "no checkpoint to resume from" in r.stderr and r.stderr.count("\n") == 1
     from crowdfv import load_scene
-    from crowdfv.simulation import Checkpointer, Simulation
+    from crowdfv.checkpoint import Checkpointer
+    from crowdfv.simulation import Simulation
 
     scene = load_scene(HALL, overrides=SETS[1::2])
     sim = Simulation(scene)

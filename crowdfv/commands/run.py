@@ -158,7 +158,8 @@ def main(args) -> int:
         report_recording(args, recorders)
         return 0
 
-    from ..simulation import Interrupted, simulate
+    from ..run import Interrupted
+    from ..simulation import simulate
 
     try:
         with open_recording(args, scene, fv=True, ca=False, name=name, prog="crowdfv run") as recording, \
