@@ -40,6 +40,7 @@ def contours(field, level, *, x0, y0, h, smoothing=1.0, solid=None, solid_value=
     ``smoothing`` is the Gaussian sigma in cells (0: none). ``solid`` cells
     take ``solid_value`` (default: below the level) so fronts close along walls.
     """
+    # deferred: scikit-image (and scipy.ndimage) are slow to import, and only front tracking needs them
     from scipy.ndimage import gaussian_filter
     from skimage.measure import find_contours
 
