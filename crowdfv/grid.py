@@ -89,7 +89,7 @@ class Grid:
     @cached_property
     def mesh(self):
         """The FiPy ``Grid2D`` of this grid (built on first use: FiPy is slow to import)."""
-        from fipy import Grid2D
+        from fipy import Grid2D  # deferred: FiPy is slow to import and only the FiPy view needs it
 
         return Grid2D(dx=self.h, dy=self.h, nx=self.nx, ny=self.ny) + ((self.x0,), (self.y0,))
 
@@ -121,7 +121,7 @@ def read_floor_plan(path, *, source, key="domain.map"):
 
     Colours must be exactly those of :data:`MAP_LEGEND` (alpha ignored).
     """
-    from PIL import Image, UnidentifiedImageError
+    from PIL import Image, UnidentifiedImageError  # deferred: only scenes with a PNG floor plan need Pillow
 
     try:
         with Image.open(path) as im:

@@ -23,6 +23,7 @@ crowdfv.scene.SceneError: <dict>: domain.cel: unknown key (did you mean 'cell'?)
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import math
@@ -568,8 +569,6 @@ def apply_overrides(data: dict, overrides, *, source: str = "<dict>") -> dict:
     ...
     crowdfv.scene.SceneError: <dict>: run.cfll: --set on a key that does not exist (did you mean 'cfl'?)
     """
-    import copy
-
     out = copy.deepcopy(data)
     for item in overrides:
         key, eq, text = item.partition("=")
