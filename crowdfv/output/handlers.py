@@ -1,4 +1,4 @@
-"""Output handlers: objects passed into :meth:`Simulation.run`, called at every output time.
+"""Output handlers of the continuum: objects passed into the run (:func:`crowdfv.run.run`), called at every output time.
 
 A handler has three methods::
 
@@ -16,83 +16,33 @@ resolved parameters and the package version (``params_json``,
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TimeseriesCSV", "FieldsNPZ", "FrontsNPZ", "SummaryJSON", "standard_handlers", "atomic_write",
-           "atomic_path", "atomic_open", "json_default",
-           "read_timeseries"]
+from .. import __version__
+from ..fronts import contour_area, contour_length
+from .files import EXACT, format_value, write_json, write_npz
 
+__all__ = ["TIMESERIES_COLUMNS", "TimeseriesCSV", "FieldsNPZ", "FrontsNPZ", "SummaryJSON", "standard_handlers"]
 
-def _file_mode():
-    """Permissions of a new file under the current umask (``mkstemp`` alone would give 0o600)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-@contextlib.contextmanager
-def atomic_path(path):
-    """A temporary path next to ``path``; when the block succeeds it replaces ``path`` (fsync, rename).
-
-    A reader never sees a half-written file; a failed or killed write leaves the old file.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        yield tmp
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.chmod(tmp, _file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-@contextlib.contextmanager
-def atomic_open(path, mode="w"):
-    """:func:`atomic_path` as an open file: text (UTF-8, ``\\n`` line ends) or binary (``"wb"``)."""
-    kw = {"encoding": "utf-8", "newline": "\n"} if "b" not in mode else {}
-    with atomic_path(path) as tmp, open(tmp, mode, **kw) as fh:
-        yield fh
-
-
-def atomic_write(path, write):
-    """Call ``write(tmp_path)`` then rename the temporary file onto ``path`` (see :func:`atomic_path`).
-
-    >>> import tempfile, pathlib
-    >>> with tempfile.TemporaryDirectory() as d:
-    ...     p = pathlib.Path(d) / "a.txt"
-    ...     atomic_write(p, lambda tmp: pathlib.Path(tmp).write_text("done"))
-    ...     p.read_text(), (p.stat().st_mode & 0o777) == _file_mode()
-    ('done', True)
-    """
-    with atomic_path(path) as tmp:
-        write(tmp)
+#: columns of ``timeseries.csv`` (the first five are the contract)
+TIMESERIES_COLUMNS = (
+    "t", "inside", "evacuated", "congested_area", "max_density",
+    "exit_flow", "mass_error", "steps", "dt", "pressure_steps", "lcp_iterations", "kkt_residual",
+)
 
 
 def _meta(sim):
-    from .simulation import _version
-
-    return {"version": np.array(_version()), "params_json": np.array(json.dumps(sim.scene.to_dict()))}
+    return {"version": np.array(__version__), "params_json": np.array(json.dumps(sim.scene.to_dict()))}
 
 
 class TimeseriesCSV:
     """``timeseries.csv``: one row per output time, appended and flushed as the run goes."""
 
     def __init__(self, path, columns=None):
-        from .simulation import TIMESERIES_COLUMNS
-
         self.path = Path(path)
         self.columns = tuple(columns or TIMESERIES_COLUMNS)
         self._fh = None
@@ -108,7 +58,7 @@ class TimeseriesCSV:
         self._rows = 0
 
     def output(self, sim, row):
-        self._writer.writerow([_fmt(row[c]) for c in self.columns])
+        self._writer.writerow([format_value(row[c], EXACT) for c in self.columns])
         self._fh.flush()
         self._rows += 1
 
@@ -132,21 +82,6 @@ class TimeseriesCSV:
         if self._fh is not None:
             self._fh.close()
             self._fh = None
-
-
-def _fmt(v):
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    return repr(float(v))
-
-
-def read_timeseries(path):
-    """Read a ``timeseries.csv`` into a dict of float arrays."""
-    with open(path, newline="", encoding="utf-8") as fh:
-        rows = list(csv.reader(fh))
-    header, body = rows[0], rows[1:]
-    data = np.array(body, dtype=float).reshape(len(body), len(header))
-    return {name: data[:, k] for k, name in enumerate(header)}
 
 
 class FieldsNPZ:
@@ -180,12 +115,7 @@ class FieldsNPZ:
             t=np.array(self.t), rho=np.array(self.rho) if self.rho else np.zeros(shape),
             p=np.array(self.p) if self.p else np.zeros(shape), rho_max=np.array(sim.rho_max), **_meta(sim),
         )
-        atomic_write(self.path, lambda tmp: _savez(tmp, arrays))
-
-
-def _savez(tmp, arrays):
-    with open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+        write_npz(self.path, **arrays)
 
 
 class FrontsNPZ:
@@ -220,8 +150,6 @@ class FrontsNPZ:
             xy, start, frame, length, area = [], [0], [], [], []
             tot_len, tot_area = [], []
             for k, f in enumerate(self.frames):
-                from .fronts import contour_area, contour_length
-
                 for c in getattr(f, kind):
                     xy.append(c)
                     start.append(start[-1] + len(c))
@@ -238,7 +166,7 @@ class FrontsNPZ:
             arrays[f"{kind}_area"] = np.array(area, dtype=float)
             arrays[f"{kind}_total_length"] = np.array(tot_len)
             arrays[f"{kind}_total_area"] = np.array(tot_area)
-        atomic_write(self.path, lambda tmp: _savez(tmp, arrays))
+        write_npz(self.path, **arrays)
 
 
 class SummaryJSON:
@@ -254,19 +182,7 @@ class SummaryJSON:
         pass
 
     def finish(self, sim, summary):
-        text = json.dumps(summary, indent=2, default=json_default) + "\n"
-        atomic_write(self.path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
-
-
-def json_default(o):
-    """``json.dumps(..., default=json_default)``: numpy scalars and arrays, paths."""
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+        write_json(self.path, summary, allow_nan=True)
 
 
 def standard_handlers(out_dir, scene):
