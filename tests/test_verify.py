@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from crowdfv.verify import CASES, convergence_study
+from crowdfv.verification.study import CASES, convergence_study
 
 
 @pytest.fixture(scope="module")

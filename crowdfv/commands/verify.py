@@ -21,7 +21,7 @@ def add_parser(sub):
 
 
 def main(args) -> int:
-    from ..verify import CASES, METRICS, convergence_study, format_table
+    from ..verification.study import CASES, METRICS, convergence_study, format_table
 
     cases = args.case or list(CASES)
     for c in cases:

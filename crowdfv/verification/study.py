@@ -1,6 +1,6 @@
 """Convergence study against the exact references (``crowdfv verify``).
 
-Every case of :mod:`crowdfv.verification` with a scene file in
+Every exact case of :mod:`crowdfv.verification` with a scene file in
 ``examples/verification/`` is run under refinement of the grid (h halves)
 for both transport schemes, then at the middle grid under refinement of the
 time step (``cfl``). Errors:
@@ -25,17 +25,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
-from . import verification as ref
-from .scene import load_scene
-from .simulation import Simulation, single_threaded_blas
-from ._paths import examples_dir
+from . import annulus, corridor, disk, funnel, wall
+from .metrics import METRICS
+from ..scene import load_scene
+from ..simulation import Simulation, single_threaded_blas
+from .._paths import examples_dir
 
 __all__ = ["CASES", "Case", "run_case", "convergence_study", "format_table", "observed_orders", "METRICS"]
 
 VERIFICATION_DIR = examples_dir() / "verification"
-METRICS = ("L1", "front", "evac", "W1")
 #: errors below this are round-off (upwind at cfl 1 in 1D is exact): no order is computed from them
 ROUND_OFF = 1e-10
 
@@ -56,121 +54,17 @@ class Case:
     extra: dict = field(default_factory=dict)
 
 
-# ---------------------------------------------------------------------------
-# error functionals
-# ---------------------------------------------------------------------------
-def _l1(sim, exact):
-    g = sim.grid
-    return float(np.sum(np.abs(sim.rho - exact)[g.floor]) * g.cell_area / sim.initial_mass)
-
-
-def _radial_front(sim, level, *, r_min=0.0):
-    """Radius where the radially averaged density falls below ``level``, scanning out from ``r_min``."""
-    g = sim.grid
-    r = np.hypot(g.xc, g.yc)[g.floor]
-    rho = sim.rho[g.floor]
-    edges = np.arange(r_min, r.max() + g.h, g.h)
-    mass, _ = np.histogram(r, bins=edges, weights=rho)
-    count, _ = np.histogram(r, bins=edges)
-    ok = count > 0
-    mid = 0.5 * (edges[1:] + edges[:-1])[ok]
-    avg = mass[ok] / count[ok]
-    below = np.flatnonzero(avg < level)
-    if below.size == 0 or below[0] == 0:
-        return math.nan
-    k = below[0]
-    return float(mid[k - 1] + (avg[k - 1] - level) / (avg[k - 1] - avg[k]) * (mid[k] - mid[k - 1]))
-
-
-def _radial_w1(sim, cumulative):
-    g = sim.grid
-    edges = np.arange(0.0, 1.0 + 2 * g.h, g.h)
-    m_sim = ref.radial_profile(g.xc, g.yc, np.where(g.floor, sim.rho, 0.0), center=(0.0, 0.0), edges=edges,
-                               cell_area=g.cell_area)
-    m_ex = np.diff(np.array([float(cumulative(r)) for r in edges]))
-    return float(ref.radial_w1_binned(edges, m_sim, m_ex, normalize=True))
-
-
-def _wall_errors(sim, samples):
-    sc = sim.scene
-    rho0 = sc.crowd.group[0].density
-    L = sc.domain.bounds[2]
-    t = sim.t
-    exact = ref.wall_density(sim.grid.xc, t, rho0=rho0, length=L, speed=sc.crowd.speed, rho_max=sim.rho_max)
-    exact = np.where(sim.grid.floor, exact, 0.0)
-    b = float(ref.wall_front(t, rho0=rho0, length=L, speed=sc.crowd.speed, rho_max=sim.rho_max))
-    prof = sim.rho[sim.grid.floor.any(axis=1)].mean(axis=0)
-    x = sim.grid.xc[0]
-    mid = 0.5 * (sim.rho_max + rho0)
-    above = np.flatnonzero(prof >= mid)
-    front = math.nan
-    if above.size:
-        k = above[0]
-        if k > 0:
-            front = L - (x[k - 1] + (mid - prof[k - 1]) / (prof[k] - prof[k - 1]) * (x[k] - x[k - 1]))
-    return {"L1": _l1(sim, exact), "front": abs(front - b)}
-
-
-def _disk_errors(sim, samples):
-    sc = sim.scene
-    rho0 = sc.crowd.group[0].density
-    R = sc.domain.floor[0].r
-    kw = dict(rho0=rho0, radius=R, speed=sc.crowd.speed, rho_max=sim.rho_max)
-    t = sim.t
-    r = np.hypot(sim.grid.xc, sim.grid.yc)
-    exact = np.where(sim.grid.floor, ref.disk_density(r, t, **kw), 0.0)
-    b = float(ref.disk_front(t, **kw))
-    level = 0.5 * (sim.rho_max + rho0 * (1 + sc.crowd.speed * t / max(b, 1e-9)))
-    front = _radial_front(sim, level)
-    w1 = _radial_w1(sim, lambda rr: ref.disk_cumulative_mass(rr, t, **kw))
-    return {"L1": _l1(sim, exact), "front": abs(front - b), "W1": w1}
-
-
-def _annulus_like(sim, samples, *, half_angle):
-    sc = sim.scene
-    rho0 = sc.crowd.group[0].density
-    a = 0.2
-    R = 1.0
-    ts = np.array([s[0] for s in samples])
-    sol = ref.annulus_solution(ts, rho0=rho0, a=a, radius=R, speed=sc.crowd.speed, rho_max=sim.rho_max,
-                               half_angle=half_angle)
-    frac = np.array([s[1] for s in samples])
-    t = sim.t
-    r = np.hypot(sim.grid.xc, sim.grid.yc)
-    exact = np.where(sim.grid.floor, sol.density(r, t), 0.0)
-    b = float(sol.at(t)[0])
-    out = {"L1": _l1(sim, exact), "evac": float(np.max(np.abs(frac - sol.evacuated_fraction)))}
-    if b > a + 2 * sim.grid.h and half_angle == math.pi:
-        level = 0.5 * (sim.rho_max + rho0 * (1 + sc.crowd.speed * t / b))
-        out["front"] = abs(_radial_front(sim, level, r_min=a) - b)
-        out["W1"] = _radial_w1(sim, lambda rr: sol.cumulative_mass(rr, t))
-    return out
-
-
-def _corridor_errors(sim, samples):
-    sc = sim.scene
-    g0 = sc.crowd.group[0]
-    ts = np.array([s[0] for s in samples])
-    frac = np.array([s[1] for s in samples])
-    width = sc.domain.bounds[3] - sc.domain.bounds[1]
-    kw = dict(rho0=g0.density, x_start=g0.shape.x0, x_end=g0.shape.x1, exit_x=sc.domain.exit[0].shape.x0,
-              width=width, speed=sc.crowd.speed, rho_max=sim.rho_max)
-    E = ref.corridor_evacuated(ts, **kw)
-    m0 = g0.density * (g0.shape.x1 - g0.shape.x0) * width
-    return {"evac": float(np.max(np.abs(frac - E / m0)))}
-
-
 CASES = {
-    "wall": Case("wall", "wall.toml", 10.0, _wall_errors, levels=(100, 200, 400, 800), quick_levels=(100, 200),
+    "wall": Case("wall", "wall.toml", 10.0, wall.errors, levels=(100, 200, 400, 800), quick_levels=(100, 200),
                  description="1D crowd into a wall: b(t) = rho0 t/(1 - rho0)"),
-    "disk": Case("disk", "disk.toml", 2.0, _disk_errors,
+    "disk": Case("disk", "disk.toml", 2.0, disk.errors,
                  description="disk, everyone to the centre: b(t) = sqrt(rho0) t/(1 - sqrt(rho0))"),
-    "annulus": Case("annulus", "annulus.toml", 2.0, lambda s, smp: _annulus_like(s, smp, half_angle=math.pi),
+    "annulus": Case("annulus", "annulus.toml", 2.0, annulus.errors,
                     t_eval=0.5, description="annulus with exit at r = a: the paper's ODE for b(t), E(t)"),
-    "funnel": Case("funnel", "funnel.toml", 1.5, lambda s, smp: _annulus_like(s, smp, half_angle=math.pi / 4),
+    "funnel": Case("funnel", "funnel.toml", 1.5, funnel.errors,
                    levels=(38, 75, 150, 300), quick_levels=(38, 75), t_eval=0.5,
                    description="wedge of half-angle pi/4, exit arc at r = a (outflow above the door bound)"),
-    "corridor": Case("corridor", "corridor.toml", 10.0, _corridor_errors, levels=(100, 200, 400, 800),
+    "corridor": Case("corridor", "corridor.toml", 10.0, corridor.errors, levels=(100, 200, 400, 800),
                      quick_levels=(100, 200), description="packed block walks rigidly into an exit"),
 }
 

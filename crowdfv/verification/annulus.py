@@ -1,35 +1,4 @@
-"""Exact and semi-exact reference solutions for the hard-congestion crowd model.
-
-Every function here is written from the equations of Maury, Roudneff-Chupin and
-Santambrogio (2010), section 5 ("Illustration: a convergent corridor"), and is
-independent of the finite-volume solver, so that simulations can be compared to it.
-
-Units and scaling
------------------
-Densities are in persons/m^2 (persons/m in 1D), lengths in metres, times in seconds.
-The paper works with ``rho_max = 1`` and unit desired speed; a general problem maps to
-it with ``r0 = rho0 / rho_max`` and the scaled time ``speed * t`` (lengths unchanged).
-Masses of the normalised problem are multiplied by ``rho_max`` to give persons.
-
-Contents
---------
-1D wall
-    :func:`wall_front`, :func:`wall_density`.
-Disk, everyone walks to the centre, no exit
-    :func:`disk_front`, :func:`disk_density`, :func:`disk_cumulative_mass`,
-    :func:`disk_recurrence` (the paper's minimizing-movement recurrence, exact at
-    ``t = k tau``).
-Annulus / wedge with the exit on the inner circle (convergent corridor)
-    :func:`annulus_solution`, :func:`annulus_sector`, :class:`AnnulusSolution`,
-    :func:`packed_ring_emptying_time` (closed form of phase (iii)),
-    :func:`annulus_recurrence` (discrete minimizing movement with exit, the radius
-    ``r_e`` solved from its first-order optimality condition),
-    :func:`logarithmic_mean`, :func:`door_bound_flow`.
-Straight corridor
-    :func:`corridor_evacuated`, :func:`corridor_outflow`.
-Comparison tools
-    :func:`radial_profile`, :func:`radial_w1`, :func:`radial_w1_binned`.
-"""
+"""Annulus with the exit on the inner circle (the paper's convergent corridor, section 5)."""
 
 from __future__ import annotations
 
@@ -42,76 +11,21 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 from scipy.special import spence
 
-_PHASE2_METHOD = "Radau"
+from ._common import _positive, _ratio, _time, _xlog_excess, _xlog_excess_scalar
+from .metrics import l1_error, radial_front, radial_w1_error
 
 __all__ = [
-    "AnnulusSolution",
     "AnnulusRecurrence",
+    "AnnulusSolution",
     "annulus_recurrence",
-    "annulus_sector",
     "annulus_solution",
-    "corridor_evacuated",
-    "corridor_outflow",
-    "disk_cumulative_mass",
-    "disk_density",
-    "disk_front",
-    "disk_recurrence",
     "door_bound_flow",
     "exact_mass_annulus",
-    "exact_mass_disk",
     "logarithmic_mean",
     "packed_ring_emptying_time",
-    "radial_profile",
-    "radial_w1",
-    "radial_w1_binned",
-    "wall_density",
-    "wall_front",
 ]
 
-
-# ---------------------------------------------------------------------------
-# small helpers
-# ---------------------------------------------------------------------------
-def _ratio(rho0: float, rho_max: float, *, allow_zero: bool = True) -> float:
-    """Return ``r0 = rho0 / rho_max`` after checking ``0 <= rho0 <= rho_max``."""
-    if not rho_max > 0:
-        raise ValueError(f"rho_max must be positive, got {rho_max!r}")
-    if not (0.0 <= rho0 <= rho_max):
-        raise ValueError(f"need 0 <= rho0 <= rho_max, got rho0={rho0!r}, rho_max={rho_max!r}")
-    if not allow_zero and rho0 == 0:
-        raise ValueError("rho0 must be positive here")
-    return float(rho0) / float(rho_max)
-
-
-def _positive(name: str, value: float) -> float:
-    if not value > 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    return float(value)
-
-
-def _time(t: Any) -> np.ndarray:
-    t = np.asarray(t, dtype=float)
-    if np.any(t < 0):
-        raise ValueError("times must be >= 0")
-    return t
-
-
-def _xlog_excess(x: np.ndarray | float) -> np.ndarray:
-    """Return ``x / log1p(x) - 1`` accurately, including near ``x = 0`` (value 0)."""
-    x = np.asarray(x, dtype=float)
-    small = np.abs(x) < 1e-3
-    xs = np.where(small, x, 0.0)
-    series = xs * (1 / 2 + xs * (-1 / 12 + xs * (1 / 24 + xs * (-19 / 720 + xs * (3 / 160)))))
-    xl = np.where(small, 1.0, x)
-    direct = xl / np.log1p(xl) - 1.0
-    return np.where(small, series, direct)
-
-
-def _xlog_excess_scalar(x: float) -> float:
-    """Scalar :func:`_xlog_excess` (for ODE right-hand sides)."""
-    if abs(x) < 1e-3:
-        return x * (1 / 2 + x * (-1 / 12 + x * (1 / 24 + x * (-19 / 720 + x * (3 / 160)))))
-    return x / math.log1p(x) - 1.0
+_PHASE2_METHOD = "Radau"
 
 
 def logarithmic_mean(a: Any, b: Any) -> np.ndarray:
@@ -158,169 +72,6 @@ def door_bound_flow(*, door_width: float, speed: float = 1.0, rho_max: float = 1
     return float(door_width) * float(rho_max) * float(speed)
 
 
-# ---------------------------------------------------------------------------
-# 1D wall
-# ---------------------------------------------------------------------------
-def wall_front(t: Any, *, rho0: float, speed: float = 1.0, rho_max: float = 1.0,
-               length: float | None = None) -> np.ndarray:
-    """Thickness ``b(t)`` of the packed layer of a 1D crowd walking into a wall.
-
-    The crowd has uniform density ``rho0`` on ``[0, length]`` and walks at ``speed``
-    towards a wall at ``x = length``. Mass conservation ``rho_max b + rho0 (length - b -
-    speed t) = rho0 length`` gives ``b(t) = r0 speed t / (1 - r0)``, ``r0 = rho0/rho_max``,
-    until the rear ``speed t`` meets the layer; then everyone is packed and
-    ``b = r0 length``.
-
-    Parameters
-    ----------
-    t : array_like
-        Times (s), ``>= 0``.
-    rho0 : float
-        Initial density (persons/m), ``0 <= rho0 <= rho_max``; ``rho0 = rho_max`` needs
-        ``length`` (the crowd is packed from the start, ``b = length``).
-    speed : float
-        Desired speed (m/s).
-    rho_max : float
-        Packing density (persons/m).
-    length : float, optional
-        Length of the initially occupied segment; if omitted the layer grows forever.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``b(t)`` in metres, shaped like ``t``.
-
-    Examples
-    --------
-    >>> print(np.round(wall_front([0.0, 1.0, 10.0], rho0=0.5, length=4.0), 6))
-    [0. 1. 2.]
-    >>> print(np.round(wall_front(2.0, rho0=1.0, rho_max=4.0, speed=1.5), 6))
-    1.0
-    """
-    r0 = _ratio(rho0, rho_max)
-    speed = _positive("speed", speed)
-    t = _time(t)
-    if r0 == 1.0:
-        if length is None:
-            raise ValueError("rho0 == rho_max needs a finite length")
-        return np.full_like(t, float(length))
-    b = r0 * speed * t / (1.0 - r0)
-    if length is not None:
-        b = np.minimum(b, r0 * _positive("length", length))
-    return b
-
-
-def wall_density(x: Any, t: float, *, rho0: float, length: float, speed: float = 1.0,
-                 rho_max: float = 1.0) -> np.ndarray:
-    """Exact density of the 1D crowd walking into a wall (see :func:`wall_front`).
-
-    ``0`` on ``[0, speed t)``, ``rho0`` on the free part ``[speed t, length - b)``,
-    ``rho_max`` on ``[length - b, length]``, ``0`` outside ``[0, length]``.
-
-    Parameters
-    ----------
-    x : array_like
-        Positions (m).
-    t : float
-        Time (s).
-    rho0, length, speed, rho_max : float
-        As in :func:`wall_front`.
-
-    Returns
-    -------
-    numpy.ndarray
-        Density (persons/m), shaped like ``x``.
-
-    Examples
-    --------
-    >>> print(wall_density([0.5, 1.5, 3.5], 1.0, rho0=0.5, length=4.0))
-    [0.  0.5 1. ]
-    """
-    x = np.asarray(x, dtype=float)
-    t = float(t)
-    b = float(wall_front(t, rho0=rho0, speed=speed, rho_max=rho_max, length=length))
-    rear = speed * t
-    inside = (x >= 0) & (x <= length)
-    rho = np.where(x >= rear, float(rho0), 0.0)
-    rho = np.where(x >= length - b, float(rho_max), rho)
-    return np.where(inside, rho, 0.0)
-
-
-# ---------------------------------------------------------------------------
-# disk, no exit
-# ---------------------------------------------------------------------------
-def disk_front(t: Any, *, rho0: float, radius: float, speed: float = 1.0,
-               rho_max: float = 1.0) -> np.ndarray:
-    """Radius ``b(t)`` of the packed disk when everyone walks to the centre (no exit).
-
-    Mass conservation ``b^2 - r0 (b + s t)^2 = 0`` gives
-    ``b = sqrt(r0) s t / (1 - sqrt(r0))`` while ``b + s t <= R``, afterwards
-    ``sqrt(r0) R`` (the paper's section 5, case ``a = 0``).
-
-    Parameters
-    ----------
-    t : array_like
-        Times (s).
-    rho0 : float
-        Initial uniform density, ``0 <= rho0 <= rho_max``.
-    radius : float
-        Disk radius ``R`` (m).
-    speed, rho_max : float
-        Desired speed (m/s) and packing density.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``b(t)`` (m), shaped like ``t``.
-
-    Examples
-    --------
-    >>> print(np.round(disk_front([0.0, 1.0, 100.0], rho0=0.25, radius=10.0), 6))
-    [0. 1. 5.]
-    """
-    r0 = _ratio(rho0, rho_max)
-    radius = _positive("radius", radius)
-    speed = _positive("speed", speed)
-    t = _time(t)
-    q = math.sqrt(r0)
-    if q == 1.0:
-        return np.full_like(t, radius)
-    return np.minimum(q * speed * t / (1.0 - q), q * radius)
-
-
-def disk_density(r: Any, t: float, *, rho0: float, radius: float, speed: float = 1.0,
-                 rho_max: float = 1.0) -> np.ndarray:
-    """Exact radial density of the disk problem of :func:`disk_front`.
-
-    ``rho_max`` on ``[0, b)``, ``rho0 (1 + s t / r)`` on ``[b, R - s t]``, ``0`` beyond.
-
-    Examples
-    --------
-    >>> print(np.round(disk_density([0.5, 2.0, 9.5], 1.0, rho0=0.25, radius=10.0), 6))
-    [1.    0.375 0.   ]
-    """
-    r = np.asarray(r, dtype=float)
-    b = float(disk_front(t, rho0=rho0, radius=radius, speed=speed, rho_max=rho_max))
-    st = speed * float(t)
-    rear = radius - st
-    with np.errstate(divide="ignore", invalid="ignore"):
-        free = float(rho0) * (1.0 + st / np.where(r > 0, r, 1.0))
-    rho = np.where((r >= b) & (r <= rear), free, 0.0)
-    rho = np.where((r >= 0) & (r < b), float(rho_max), rho)
-    return rho
-
-
-def exact_mass_disk(*, rho0: float, radius: float) -> float:
-    """Initial number of persons ``pi R^2 rho0`` of the uniform disk.
-
-    Examples
-    --------
-    >>> print(round(exact_mass_disk(rho0=2.0, radius=1.0), 6))
-    6.283185
-    """
-    return math.pi * float(radius) ** 2 * float(rho0)
-
-
 def exact_mass_annulus(*, rho0: float, a: float, radius: float, half_angle: float = math.pi) -> float:
     """Initial number of persons ``half_angle (R^2 - a^2) rho0`` of the uniform annulus/wedge.
 
@@ -332,88 +83,6 @@ def exact_mass_annulus(*, rho0: float, a: float, radius: float, half_angle: floa
     return float(half_angle) * (float(radius) ** 2 - float(a) ** 2) * float(rho0)
 
 
-def disk_cumulative_mass(r: Any, t: float, *, rho0: float, radius: float, speed: float = 1.0,
-                         rho_max: float = 1.0) -> np.ndarray:
-    """Persons within radius ``r`` at time ``t`` for the disk problem (closed form).
-
-    ``M(r) = pi rho_max min(r,b)^2 + pi rho0 [(rr + s t)^2 - (b + s t)^2]`` with
-    ``rr = clip(r, b, R - s t)``; its differences over bin edges give exact bin masses
-    for :func:`radial_w1_binned`.
-
-    Examples
-    --------
-    >>> m = disk_cumulative_mass([10.0], 3.0, rho0=0.25, radius=10.0)
-    >>> print(np.round(m / exact_mass_disk(rho0=0.25, radius=10.0), 10))
-    [1.]
-    """
-    r = np.asarray(r, dtype=float)
-    b = float(disk_front(t, rho0=rho0, radius=radius, speed=speed, rho_max=rho_max))
-    st = speed * float(t)
-    rear = radius - st
-    rp = np.clip(r, 0.0, b)
-    m = math.pi * rho_max * rp**2
-    if rear > b:
-        rr = np.clip(r, b, rear)
-        m = m + math.pi * rho0 * ((rr + st) ** 2 - (b + st) ** 2)
-    return m
-
-
-def disk_recurrence(k: Any, *, tau: float, rho0: float, radius: float, speed: float = 1.0,
-                    rho_max: float = 1.0) -> np.ndarray:
-    """Packed radius ``b_tau^k`` of the paper's minimizing-movement scheme (disk, no exit).
-
-    Solves, step by step, the quadratic
-    ``(b^k)^2 - r0 (b^k + s k tau)^2 = (b^{k-1})^2 - r0 (b^{k-1} + s (k-1) tau)^2``,
-    ``b^0 = 0``, for its positive root; once the free zone ``[b, R - s k tau]`` would be
-    empty everyone is packed and ``b = sqrt(r0) R``. The paper proves that the scheme is
-    exact at ``t = k tau``; the result equals :func:`disk_front` at those times.
-
-    Parameters
-    ----------
-    k : array_like of int
-        Step indices ``>= 0``.
-    tau : float
-        Time step (s).
-    rho0, radius, speed, rho_max : float
-        As in :func:`disk_front`.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``b_tau^k`` (m), shaped like ``k``.
-
-    Examples
-    --------
-    >>> print(np.round(disk_recurrence([0, 10, 20], tau=0.1, rho0=0.25, radius=10.0), 10))
-    [0. 1. 2.]
-    """
-    r0 = _ratio(rho0, rho_max)
-    radius = _positive("radius", radius)
-    tau = _positive("tau", tau)
-    k = np.asarray(k)
-    if np.any(k < 0) or not np.all(np.equal(np.mod(k, 1), 0)):
-        raise ValueError("k must be non-negative integers")
-    kmax = int(np.max(k)) if k.size else 0
-    cap = math.sqrt(r0) * radius
-    if r0 == 1.0:
-        return np.full(k.shape, radius)
-    b = np.zeros(kmax + 1)
-    for j in range(1, kmax + 1):
-        tp, tj = speed * (j - 1) * tau, speed * j * tau
-        bp = b[j - 1]
-        if bp >= cap or bp + tp >= radius:
-            b[j] = cap
-            continue
-        c = bp * bp - r0 * (bp + tp) ** 2  # invariant of the step
-        disc = max(r0 * tj * tj + (1.0 - r0) * c, 0.0)
-        bj = (r0 * tj + math.sqrt(disc)) / (1.0 - r0)
-        b[j] = cap if bj + tj >= radius else bj
-    return b[k.astype(int)]
-
-
-# ---------------------------------------------------------------------------
-# annulus / wedge with exit at r = a
-# ---------------------------------------------------------------------------
 def packed_ring_emptying_time(*, a: float, b: float, speed: float = 1.0) -> float:
     """Time for a fully packed ring ``[a, b]`` (nobody behind it) to leave through ``r = a``.
 
@@ -741,23 +410,6 @@ def annulus_solution(t: Any, *, rho0: float, a: float, radius: float, speed: flo
         rho_max=float(rho_max), half_angle=float(half_angle), _evaluate=evaluate)
 
 
-def annulus_sector(t: Any, *, rho0: float, a: float, radius: float, half_angle: float,
-                   speed: float = 1.0, rho_max: float = 1.0, rtol: float = 1e-10) -> AnnulusSolution:
-    """Wedge (funnel) ``a <= r <= radius``, ``|theta| <= half_angle``, exit arc at ``r = a``.
-
-    Same solution as :func:`annulus_solution`; masses and flows carry ``half_angle/pi``.
-
-    Examples
-    --------
-    >>> w = annulus_sector([0.5], rho0=0.5, a=0.2, radius=1.0, half_angle=math.pi / 4)
-    >>> full = annulus_solution([0.5], rho0=0.5, a=0.2, radius=1.0)
-    >>> print(round(float(w.evacuated[0] / full.evacuated[0]), 12), round(w.door_width, 6))
-    0.25 0.314159
-    """
-    return annulus_solution(t, rho0=rho0, a=a, radius=radius, speed=speed, rho_max=rho_max,
-                            rtol=rtol, half_angle=half_angle)
-
-
 # ---------------------------------------------------------------------------
 # discrete minimizing movement with exit (the paper's r_e recurrence)
 # ---------------------------------------------------------------------------
@@ -946,165 +598,39 @@ def annulus_recurrence(n: int, *, tau: float, rho0: float, a: float, radius: flo
 
 
 # ---------------------------------------------------------------------------
-# straight corridor
+# errors of a simulation of the annulus (and of the wedge, see crowdfv.verification.funnel)
 # ---------------------------------------------------------------------------
-def _corridor_check(rho0: float, x_start: float, x_end: float, exit_x: float,
-                    rho_max: float, speed: float) -> None:
-    _ratio(rho0, rho_max)
-    _positive("speed", speed)
-    if not x_start < x_end <= exit_x:
-        raise ValueError("need x_start < x_end <= exit_x")
+#: inner (exit) and outer radius (m) of examples/verification/annulus.toml and funnel.toml
+EXIT_RADIUS = 0.2
+OUTER_RADIUS = 1.0
 
 
-def corridor_evacuated(t: Any, *, rho0: float, x_start: float, x_end: float, exit_x: float,
-                       width: float, speed: float = 1.0, rho_max: float = 1.0) -> np.ndarray:
-    """Persons ``E(t)`` through the exit of a straight corridor (rigid block, no congestion).
+def sector_errors(sim, samples, *, half_angle):
+    """Errors of a snapshot ``sim`` of the annulus (``half_angle = pi``) or a wedge of it.
 
-    A block of uniform density ``rho0 <= rho_max`` on ``[x_start, x_end]`` walks at
-    ``speed`` towards the exit at ``exit_x >= x_end``; in 1D nothing is compressed, so
-    ``E(t) = width rho0 clip(speed t - (exit_x - x_end), 0, x_end - x_start)``.
-
-    Examples
-    --------
-    >>> print(corridor_evacuated([0.0, 1.0, 2.0, 9.0], rho0=2.0, x_start=0.0, x_end=2.0,
-    ...                          exit_x=3.0, width=1.5, rho_max=4.0))
-    [0. 0. 3. 6.]
+    ``L1`` and ``evac`` (from ``samples``, pairs ``(t, evacuated fraction)``) always; ``front``
+    and ``W1`` for the full annulus while its packed ring is wider than two cells.
     """
-    _corridor_check(rho0, x_start, x_end, exit_x, rho_max, speed)
-    t = _time(t)
-    passed = np.clip(speed * t - (exit_x - x_end), 0.0, x_end - x_start)
-    return float(width) * float(rho0) * passed
+    sc = sim.scene
+    rho0 = sc.crowd.group[0].density
+    a = EXIT_RADIUS
+    R = OUTER_RADIUS
+    ts = np.array([s[0] for s in samples])
+    sol = annulus_solution(ts, rho0=rho0, a=a, radius=R, speed=sc.crowd.speed, rho_max=sim.rho_max,
+                           half_angle=half_angle)
+    frac = np.array([s[1] for s in samples])
+    t = sim.t
+    r = np.hypot(sim.grid.xc, sim.grid.yc)
+    exact = np.where(sim.grid.floor, sol.density(r, t), 0.0)
+    b = float(sol.at(t)[0])
+    out = {"L1": l1_error(sim, exact), "evac": float(np.max(np.abs(frac - sol.evacuated_fraction)))}
+    if b > a + 2 * sim.grid.h and half_angle == math.pi:
+        level = 0.5 * (sim.rho_max + rho0 * (1 + sc.crowd.speed * t / b))
+        out["front"] = abs(radial_front(sim, level, r_min=a) - b)
+        out["W1"] = radial_w1_error(sim, lambda rr: sol.cumulative_mass(rr, t))
+    return out
 
 
-def corridor_outflow(t: Any, *, rho0: float, x_start: float, x_end: float, exit_x: float,
-                     width: float, speed: float = 1.0, rho_max: float = 1.0) -> np.ndarray:
-    """Outflow ``dE/dt`` (persons/s): ``width rho0 speed`` while the block passes, else 0.
-
-    Examples
-    --------
-    >>> print(corridor_outflow([0.5, 1.5, 3.5], rho0=2.0, x_start=0.0, x_end=2.0,
-    ...                        exit_x=3.0, width=1.5, rho_max=4.0))
-    [0. 3. 0.]
-    """
-    _corridor_check(rho0, x_start, x_end, exit_x, rho_max, speed)
-    t = _time(t)
-    t_in = (exit_x - x_end) / speed
-    t_out = (exit_x - x_start) / speed
-    return np.where((t >= t_in) & (t < t_out), float(width) * float(rho0) * speed, 0.0)
-
-
-# ---------------------------------------------------------------------------
-# radial comparison tools
-# ---------------------------------------------------------------------------
-def radial_profile(x: Any, y: Any, rho: Any, *, center: tuple[float, float], edges: Any,
-                   cell_area: Any) -> np.ndarray:
-    """Bin a 2D cell field into the mass of each radial bin ``edges[i] <= r < edges[i+1]``.
-
-    Each cell is assigned whole to the bin of its centre (an error of order one cell
-    width in the radial CDF).
-
-    Parameters
-    ----------
-    x, y : array_like
-        Cell-centre coordinates (m), any shape.
-    rho : array_like
-        Cell densities (persons/m^2), same shape.
-    center : (float, float)
-        Centre of the radial coordinate.
-    edges : array_like
-        Increasing bin edges (m).
-    cell_area : float or array_like
-        Cell areas (m^2).
-
-    Returns
-    -------
-    numpy.ndarray
-        Persons per bin, length ``len(edges) - 1``.
-
-    Examples
-    --------
-    >>> xs, ys = np.meshgrid(np.arange(-0.95, 1.0, 0.1), np.arange(-0.95, 1.0, 0.1))
-    >>> m = radial_profile(xs, ys, np.ones_like(xs), center=(0.0, 0.0),
-    ...                    edges=[0.0, 0.5, 10.0], cell_area=0.01)
-    >>> print(np.round(m, 2))
-    [0.8 3.2]
-    """
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
-    rho = np.asarray(rho, dtype=float)
-    r = np.hypot(x - center[0], y - center[1])
-    mass = rho * np.broadcast_to(np.asarray(cell_area, dtype=float), rho.shape)
-    hist, _ = np.histogram(r.ravel(), bins=np.asarray(edges, dtype=float), weights=mass.ravel())
-    return hist
-
-
-def radial_w1(r_a: Any, m_a: Any, r_b: Any, m_b: Any, *, normalize: bool = False) -> float:
-    """Wasserstein-1 distance between two radially symmetric distributions (radial atoms).
-
-    The distributions put masses ``m_a`` on the circles ``r_a`` and ``m_b`` on ``r_b``.
-    For radially symmetric measures the planar W1 equals the 1D W1 of the radial
-    marginals (``|x - y| >= ||x| - |y||``, and the radial map attains it), so it is
-    ``int |F_a(r) - F_b(r)| dr`` with the radial CDFs ``F``, computed exactly here.
-
-    If the total masses differ (and ``normalize`` is False) the same integral is returned
-    over ``[min r, max r]``: the W1 cost when the mass defect is put at the largest radius.
-    The result is in persons x metres; divide by the mass for a length. With
-    ``normalize=True`` both are scaled to unit mass first (result in metres).
-
-    Examples
-    --------
-    >>> print(round(radial_w1([1.0, 2.0], [1.0, 1.0], [1.5, 2.5], [1.0, 1.0]), 12))
-    1.0
-    >>> print(round(radial_w1([1.0], [3.0], [1.0], [3.0]), 12))
-    0.0
-    """
-    r_a = np.ravel(np.asarray(r_a, dtype=float))
-    r_b = np.ravel(np.asarray(r_b, dtype=float))
-    m_a = np.ravel(np.asarray(m_a, dtype=float))
-    m_b = np.ravel(np.asarray(m_b, dtype=float))
-    if r_a.shape != m_a.shape or r_b.shape != m_b.shape:
-        raise ValueError("radii and masses must have matching shapes")
-    if normalize:
-        m_a = m_a / m_a.sum()
-        m_b = m_b / m_b.sum()
-    r = np.concatenate([r_a, r_b])
-    m = np.concatenate([m_a, -m_b])
-    order = np.argsort(r, kind="stable")
-    r, m = r[order], m[order]
-    diff = np.cumsum(m)[:-1]  # F_a - F_b on [r_i, r_{i+1})
-    return float(np.sum(np.abs(diff) * np.diff(r)))
-
-
-def radial_w1_binned(edges: Any, m_a: Any, m_b: Any, *, normalize: bool = False) -> float:
-    """Wasserstein-1 distance between two radial mass histograms on common bin edges.
-
-    The CDFs are taken piecewise linear in ``r`` inside each bin (mass spread uniformly in
-    ``r``); ``int |F_a - F_b| dr`` is then integrated exactly (sign changes inside a bin
-    included). Use with :func:`radial_profile` for a simulation and with differences of a
-    closed-form cumulative mass (e.g. :func:`disk_cumulative_mass`,
-    :meth:`AnnulusSolution.cumulative_mass`) for the exact solution.
-
-    Examples
-    --------
-    >>> edges = np.arange(0.0, 5.0)
-    >>> print(round(radial_w1_binned(edges, [1, 0, 0, 0], [0, 1, 0, 0]), 12))
-    1.0
-    >>> print(round(radial_w1_binned(edges, [1, 1, 0, 0], [1, 1, 0, 0]), 12))
-    0.0
-    """
-    edges = np.asarray(edges, dtype=float)
-    m_a = np.asarray(m_a, dtype=float)
-    m_b = np.asarray(m_b, dtype=float)
-    if m_a.shape != (edges.size - 1,) or m_b.shape != m_a.shape:
-        raise ValueError("need len(m) == len(edges) - 1")
-    if normalize:
-        m_a = m_a / m_a.sum()
-        m_b = m_b / m_b.sum()
-    d = np.concatenate([[0.0], np.cumsum(m_a - m_b)])  # F_a - F_b at the edges
-    d0, d1 = d[:-1], d[1:]
-    h = np.diff(edges)
-    same = d0 * d1 >= 0
-    area_same = 0.5 * h * (np.abs(d0) + np.abs(d1))
-    denom = np.where(same, 1.0, np.abs(d0) + np.abs(d1))
-    area_cross = 0.5 * h * (d0 * d0 + d1 * d1) / denom
-    return float(np.sum(np.where(same, area_same, area_cross)))
+def errors(sim, samples):
+    """Errors of a simulation snapshot ``sim`` of ``examples/verification/annulus.toml`` (see :func:`sector_errors`)."""
+    return sector_errors(sim, samples, half_angle=math.pi)
