@@ -170,7 +170,7 @@ def test_bench_step_command_runs_on_a_small_hall(capsys):
 
 
 def test_bench_perf_command_at_a_small_size(capsys):
-    from crowdfv.bench import bench_perf
+    from crowdfv.bench.perf import bench_perf
 
     rows = bench_perf(sizes=(64,), steps=2, out=print)
     out = capsys.readouterr().out

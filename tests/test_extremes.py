@@ -149,7 +149,7 @@ def test_targets_without_exits_pack_and_stay(cfl):
 
 def test_a_two_thousand_square_grid(tmp_path):
     """4e6 cells: it runs, keeps mass, and stays well inside the memory of the machine (measured RSS)."""
-    code = ("from crowdfv.bench import bench_memory; import json, sys; "
+    code = ("from crowdfv.bench.memory import bench_memory; import json, sys; "
             "r = bench_memory(n=2000, steps=3, out=lambda s: None); print(json.dumps(r))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
@@ -162,7 +162,7 @@ def test_a_two_thousand_square_grid(tmp_path):
 @pytest.mark.slow
 def test_ten_thousand_steps_keep_mass_and_bounds():
     """crowdfv bench longrun --steps 10000: the figures the README states."""
-    from crowdfv.bench import bench_longrun
+    from crowdfv.bench.longrun import bench_longrun
 
     for row in bench_longrun(steps=10_000, out=lambda s: None):
         assert row["mass_drift"] < 1e-12, row

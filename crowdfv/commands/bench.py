@@ -31,26 +31,26 @@ def add_parser(sub):
 
 def main(args) -> int:
     if args.which == "step":
-        from ..bench import bench_step
+        from ..bench.step import bench_step
 
         bench_step(n=args.n, steps=args.steps)
         return 0
     if args.which == "perf":
-        from ..bench import bench_perf
+        from ..bench.perf import bench_perf
 
         bench_perf(sizes=tuple(args.sizes), steps=args.steps if args.steps != 10 else 5)
         return 0
     if args.which == "longrun":
-        from ..bench import bench_longrun
+        from ..bench.longrun import bench_longrun
 
         bench_longrun(steps=args.steps)
         return 0
     if args.which == "memory":
-        from ..bench import bench_memory
+        from ..bench.memory import bench_memory
 
         bench_memory(n=args.n, steps=args.steps)
         return 0
-    from ..accuracy import bench_accuracy
+    from ..bench.accuracy import bench_accuracy
 
     def progress(r):
         print(f"  {r['scene']} {r['scheme']} cells={r['cells_across']} cfl={r['cfl']}: {r['seconds']:.1f} s",

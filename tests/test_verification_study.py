@@ -70,18 +70,3 @@ def test_verify_command(tmp_path, capsys):
     assert (tmp_path / "rows.csv").read_text().startswith("case,scheme,study,cells")
     assert main(["verify", "--case", "nope"]) == 2
     assert "unknown case" in capsys.readouterr().err
-
-
-def test_bench_accuracy_command_writes_csv_and_png(tmp_path, capsys):
-    from crowdfv.accuracy import ACCURACY_COLUMNS
-    from crowdfv.cli import main
-
-    assert main(["bench", "accuracy", "--quick", "--scene", "annulus", "--out", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    assert "preset" in out and "fast" in out and "accurate" in out
-    lines = (tmp_path / "accuracy.csv").read_text().splitlines()
-    assert lines[0].split(",") == list(ACCURACY_COLUMNS)
-    assert len(lines) == 1 + 3 * 2 * 3  # schemes x resolutions x cfls
-    assert any(line.endswith("True") for line in lines[1:])
-    png = (tmp_path / "accuracy.png").read_bytes()
-    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000

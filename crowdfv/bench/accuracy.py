@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import verification as ref
-from .scene import PRESETS, load_scene
-from .simulation import Simulation, single_threaded_blas
-from ._paths import examples_dir
+from .. import verification as ref
+from ..scene import PRESETS, load_scene
+from ..simulation import Simulation, single_threaded_blas
+from .._paths import examples_dir
 
 __all__ = ["pareto_front", "measure", "CONFIGS", "bench_accuracy", "ACCURACY_COLUMNS"]
 
@@ -153,7 +153,7 @@ def preset_rows(rows, base=None):
 
 
 def plot(rows, path):
-    from .plot import new_figure  # a bare Figure: no pyplot, no global backend change
+    from ..plot import new_figure  # a bare Figure: no pyplot, no global backend change
 
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
     fig = new_figure(figsize=(6 * len(scenes), 4.6), layout="constrained")
@@ -183,7 +183,7 @@ def plot(rows, path):
 
 def bench_accuracy(*, out_dir, quick=False, scenes=("annulus", "room"), progress=None, out=print):
     """Measure, write ``accuracy.csv`` and ``accuracy.png`` into ``out_dir``, print the table; return the rows."""
-    from .output import atomic_write
+    from ..output import atomic_write
 
     rows = []
     for name in scenes:
