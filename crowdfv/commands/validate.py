@@ -34,7 +34,7 @@ def add_parser(sub):
 
 
 def main(args) -> int:
-    from .. import validate as val
+    from .. import validation as val
 
     prog = f"crowdfv validate {args.which}"
 

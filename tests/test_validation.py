@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import crowdfv
-from crowdfv import validate as val
+from crowdfv import validation as val
 from crowdfv.cli import main
 from crowdfv.grid import build_grid
 from crowdfv.scene import load_scene

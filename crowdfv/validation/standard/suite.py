@@ -1,0 +1,88 @@
+"""``crowdfv validate standard``: run the cases, their PASS/FAIL table and files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from . import nist_5_2, rimea01, rimea06, rimea09, rimea12
+from ._common import STANDARD_DIR
+from ..report import package_version, write_report_csv
+from ...scene import load_scene
+
+__all__ = ["CASES", "STANDARD_COLUMNS", "STANDARD_RUNS", "format_standard", "standard_validation", "write_standard"]
+
+#: columns of ``standard.csv``
+STANDARD_COLUMNS = ("case", "model", "scene", "cell", "criterion", "figure", "unit", "result", "detail")
+
+
+#: the standard test cases: name -> function ``(quick, runs, say) -> rows``
+CASES = {"rimea1": rimea01.run, "rimea6": rimea06.run, "rimea9": rimea09.run, "rimea12": rimea12.run,
+         "nist5.2": nist_5_2.run}
+#: automaton runs per case (full, quick)
+STANDARD_RUNS = {False: 3, True: 1}
+
+
+def standard_validation(*, quick=False, runs=None, cases=None, progress=None):
+    """Run the standard test cases; returns ``{"version", "parameters", "rows"}`` (rows: :data:`STANDARD_COLUMNS`).
+
+    Parameters
+    ----------
+    quick : bool
+        Coarser grids (RiMEA 1 and 6: 0.2 m, 9: 0.5 m, 12 and NIST 5.2:
+        0.25 m instead of 0.1, 0.1, 0.2, 0.1, 0.1 m) and one automaton run.
+    runs : int, optional
+        Automaton runs (seeds 0, 1, ...) per scene.
+    cases : sequence of str, optional
+        Names from :data:`CASES` (default all).
+    progress : callable, optional
+        Called with a one-line message after every model run.
+    """
+    say = progress or (lambda msg: None)
+    names = list(cases) if cases else list(CASES)
+    for n in names:
+        if n not in CASES:
+            raise ValueError(f"unknown case {n!r}; choose from {', '.join(CASES)}")
+    runs = int(runs if runs is not None else STANDARD_RUNS[bool(quick)])
+    rows = []
+    for n in names:
+        rows += CASES[n](quick, runs, say)
+    scenes = sorted({r["scene"] for r in rows})
+    params = {
+        "command": "crowdfv validate standard" + (" --quick" if quick else ""),
+        "quick": bool(quick), "ca_runs": runs, "ca_seeds": list(range(runs)), "cases": names,
+        "cells": {f"{r['case']} / {r['model']}": r["cell"] for r in rows},
+        "scenes": {s: _scene_params(s) for s in scenes},
+    }
+    return {"version": package_version(), "parameters": params, "rows": rows}
+
+
+def _scene_params(name):
+    paths = sorted(STANDARD_DIR.glob(name))
+    return {p.name: load_scene(p).to_dict() for p in paths}
+
+
+def format_standard(result) -> str:
+    """The PASS/FAIL table of :func:`standard_validation`."""
+    rows = result["rows"]
+    lines = [f"{'case':9} {'model':25} {'cell':>5} {'figure':>9} {'unit':22} {'result':6} criterion / detail"]
+    for r in rows:
+        fig = f"{r['figure']:9.3f}".replace("-0.000", " 0.000")
+        lines.append(f"{r['case']:9} {r['model']:25} {r['cell']:5.2f} {fig} {r['unit']:22} "
+                     f"{'PASS' if r['passed'] else 'FAIL':6} {r['criterion']}; {r['detail']}")
+    n = sum(r["passed"] for r in rows)
+    lines.append(f"{n} of {len(rows)} PASS")
+    return "\n".join(lines)
+
+
+def write_standard(result, out_dir):
+    """Write ``standard.csv`` (``#`` lines: version and parameters) and ``standard.json``; returns the paths."""
+    from ...output import atomic_write
+
+    out_dir = Path(out_dir)
+    rows = [{**r, "result": r["passed"]} for r in result["rows"]]
+    paths = [out_dir / "standard.csv", out_dir / "standard.json"]
+    write_report_csv(paths[0], result, result["parameters"]["command"], STANDARD_COLUMNS, rows)
+    text = json.dumps(result, indent=2, default=str) + "\n"
+    atomic_write(paths[1], lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    return paths
