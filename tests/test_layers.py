@@ -276,3 +276,13 @@ def test_inside_functions_the_core_imports_only_heavy_optional_libraries_with_a_
            and not (_top(imp.target) in DEFERRED_ON_PURPOSE and imp.comment)]
     assert not bad, (f"{len(bad)} imports inside functions in the core (allowed: "
                      f"{sorted(DEFERRED_ON_PURPOSE)}, with a comment):\n" + "\n".join(map(repr, bad)))
+
+
+def test_the_exact_references_are_independent_of_the_solver():
+    """Only the convergence study (``crowdfv.verification.study``) imports the solver; the references do not."""
+    refs = [m for m in SOURCES if m.startswith("crowdfv.verification") and m != "crowdfv.verification.study"]
+    assert "crowdfv.verification.annulus" in refs
+    bad = {m: sorted(t for t in edges(m) if not t.startswith("crowdfv.verification"))
+           for m in refs if any(not t.startswith("crowdfv.verification") for t in edges(m))}
+    assert not bad
+    assert "crowdfv.simulation" in edges("crowdfv.verification.study")
