@@ -184,7 +184,8 @@ def perf_one(n, *, coarse=None, packed_fraction=0.12, steps=5, scheme="upwind"):
         if k * coarse != n:
             raise ValueError(f"n = {n} must be a multiple of {coarse}")
         sim.rho = np.where(sim.grid.floor, np.kron(src.rho, np.ones((k, k))), 0.0)
-        sim.t, sim.z, sim._z_older = src.t, None, None
+        sim.t = src.t
+        sim.projector.reset()
         sim.initial_mass = sim.inside
         for _ in range(2):
             sim.step()  # the first projections have no warm start

@@ -31,14 +31,15 @@ True
 from __future__ import annotations
 
 import contextlib
-import functools
 import math
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from . import congestion as cg
+from .congestion.projection import BOUND_TOL
 from . import transport as tr
 from .desired import face_velocity, scene_distance
 from .fronts import PACKED_FRACTION, track_fronts
@@ -56,31 +57,6 @@ TIMESERIES_COLUMNS = (
 #: evacuated fractions whose times ``summary.json`` reports
 EVACUATION_LEVELS = (0.5, 0.9, 0.99, 1.0)
 
-#: density bounds are checked to this relative round-off
-BOUND_TOL = 1e-9
-#: cells around the over-full cells and the last packed zone in the projection's working set
-WORKING_WIDTH = 3
-
-
-@dataclass(frozen=True, eq=False)
-class RowValues:
-    """Values on some rows of the congestion operator (0 on the others): an LCP solution."""
-
-    rows: np.ndarray
-    values: np.ndarray
-
-    def at(self, rows):
-        """The values on ``rows`` (sorted), 0 where unknown."""
-        if self.rows.size == 0:
-            return np.zeros(len(rows))
-        if len(rows) > cg.AMG_ROWS:  # a merge of the two sorted lists (compiled): a tenth of the binary search
-            from . import _kernels
-
-            return _kernels.gather_sorted(self.rows, self.values, np.asarray(rows, dtype=np.int64))
-        pos = np.minimum(np.searchsorted(self.rows, rows), self.rows.size - 1)
-        return np.where(self.rows[pos] == rows, self.values[pos], 0.0)
-
-
 class SolverError(RuntimeError):
     """The step could not keep 0 <= rho <= rho_max even with the smallest allowed dt."""
 
@@ -95,14 +71,6 @@ def scheme_for(run):
     if run.scheme == "upwind":
         return tr.upwind
     return tr.make_muscl(tr.LIMITERS[run.limiter])
-
-
-@functools.lru_cache(maxsize=1)
-def _blas_controller():
-    """threadpoolctl's view of the loaded BLAS libraries, made on first use (a limit then costs ~10 us)."""
-    from threadpoolctl import ThreadpoolController
-
-    return ThreadpoolController()
 
 
 @contextlib.contextmanager
@@ -178,10 +146,8 @@ class Simulation:
         capped = grid.capped
         self._capped = np.flatnonzero(capped.ravel())  # flat indices: exits are few cells, fancy-index them
         self._absorb = np.flatnonzero((grid.exit & ~capped).ravel())
-        self._op = None  # the congestion operator, built on the first packed step
-        self.z = None  # last LCP solution (density units), the warm start
-        self._z_older = None  # the one before, for a linear extrapolation in time
-        self._z_dt = None  # the step of the last LCP solution: p = z h^2 / (dt rho_max)
+        self.projector = cg.Projector(grid, rho_max=self.rho_max, lcp_solver=self.lcp_solver,
+                                      fallback_solver=self.fallback_solver, inner=self.inner)
         self.t = 0.0
         self.steps = 0
         self.evacuated = 0.0
@@ -207,11 +173,7 @@ class Simulation:
     @property
     def p(self):
         """Pressure of the last step (m^2/s) on the grid, from its LCP solution (0 when nothing is packed)."""
-        if self.z is None:
-            return np.zeros(self.grid.shape)
-        p = np.zeros(self.grid.shape)
-        p.ravel()[self.operator.cells[self.z.rows]] = self.z.values * (self.grid.cell_area / (self._z_dt * self.rho_max))
-        return p
+        return self.projector.pressure()
 
     @property
     def congested_area(self):
@@ -251,9 +213,8 @@ class Simulation:
 
     @property
     def operator(self):
-        if self._op is None:
-            self._op = cg.CongestionOperator.from_grid(self.grid)
-        return self._op
+        """The floor's congestion operator (:attr:`crowdfv.congestion.Projector.operator`)."""
+        return self.projector.operator
 
     def components(self):
         """Which model components this run needed so far."""
@@ -272,102 +233,55 @@ class Simulation:
     # ------------------------------------------------------------------
     # one step
     # ------------------------------------------------------------------
+    class _Attempt(NamedTuple):
+        """A step that kept the bounds: the new density, the persons who left through an exit,
+        the projection (``None`` when nothing was over-full) and the density's range."""
+
+        rho: np.ndarray
+        out: float
+        projection: cg.Projection | None
+        lo: float
+        hi: float
+
     def _attempt(self, dt):
-        """One transport + projection step of size dt: ``(state, None)`` or ``(None, what failed)``."""
+        """One transport + projection step of size dt: ``(attempt, None)`` or ``(None, what failed)``."""
         g = self.grid
         t0 = time.perf_counter()
         rho = self.transport(self.rho, self.ux, self.uy, dt, g.h, open_x=self.open_x, open_y=self.open_y)
-        out = 0.0
+        absorbed = through_faces = through_doors = 0.0  # the exits' outflow of the step, in persons
         if self.has_exits:  # uncapped exits absorb at once; capped ones wait for the projection
             flat = rho.ravel()
-            out = float(flat[self._absorb].sum() * g.cell_area)
+            absorbed = float(flat[self._absorb].sum() * g.cell_area)
             flat[self._absorb] = 0.0
         self.counters["transport_seconds"] += time.perf_counter() - t0
-        lcp = None
-        fallback = False
-        z = None
+        projection = None
         hi = float(rho.max(initial=0.0))
-        over = hi > self.rho_max * (1 + 1e-12)
-        capped_over = upper = None
-        if self._capped.size and self.operator.has_capacity:  # a door fed beyond its capacity: projection too
-            op = self.operator
-            upper = op.upper(rho_max=self.rho_max, dt=dt, h=g.h)  # per row: rho_max, or the door's budget
-            capped_over = rho.ravel()[op.cells[op.capped]] > upper[op.capped] * (1 + 1e-12)
-            over = over or bool(capped_over.any())
-        if over:
+        bounds = self.projector.bounds(rho, hi=hi, dt=dt)
+        if bounds is not None:
             t0 = time.perf_counter()
-            z, lcp, fallback, delta, why = self._project(rho, capped_over, upper)
-            if why is not None:
-                return None, why
-            rho.ravel()[self.operator.cells[z.rows]] += delta
-            if self.has_exits:
-                out += float(np.dot(self.operator.exit_faces[z.rows], z.values) * g.cell_area)
+            projection = self.projector.project(rho, bounds)
+            self.counters["working_set_growths"] += projection.growths
+            if projection.failure is not None:
+                return None, projection.failure
+            z = projection.z
+            rho.ravel()[self.operator.cells[z.rows]] += projection.delta
+            if self.has_exits:  # through the Dirichlet exit faces
+                through_faces = float(np.dot(self.operator.exit_faces[z.rows], z.values) * g.cell_area)
             self.counters["projection_seconds"] += time.perf_counter() - t0
         if self._capped.size:  # what the doors let through this step
             flat = rho.ravel()
-            out += float(flat[self._capped].sum() * g.cell_area)
+            through_doors = float(flat[self._capped].sum() * g.cell_area)
             flat[self._capped] = 0.0
+        out = absorbed + through_faces + through_doors
         lo = float(rho.min(initial=0.0))
-        if over or self._capped.size:  # the projection or the doors changed rho since hi was taken
+        if bounds is not None or self._capped.size:  # the projection or the doors changed rho since hi was taken
             hi = float(rho.max(initial=0.0))
         if not (lo >= -BOUND_TOL * self.rho_max and hi <= self.rho_max * (1 + BOUND_TOL)):  # NaN fails too
             excess = np.where(np.isfinite(rho), np.maximum(rho - self.rho_max, -rho), np.inf)
             worst = int(np.argmax(excess))
             j, i = np.unravel_index(worst, rho.shape)
             return None, f"rho = {rho.flat[worst]:.6g} at {self.grid.cell_at(j, i)}"
-        return (rho, out, z, lcp, fallback, lo, hi), None
-
-    def _project(self, rho, capped_over, upper):
-        """The LCP of the step on a working set around the over-full cells and the last packed zone.
-
-        Returns ``(z, lcp, fallback, delta, why)``: the solution on the set's rows,
-        the density change of those rows, or ``why`` it failed. ``upper`` is the
-        bound of every operator row when doors have a capacity (None otherwise).
-        The set grows (and the LCP is solved again from its solution) when a
-        packed row ends on its boundary; at the whole floor it is the floor's LCP.
-        """
-        with _blas_controller().limit(limits=1, user_api="blas"):  # also when the user owns the loop
-            return self._project_pinned(rho, capped_over, upper)
-
-    def _project_pinned(self, rho, capped_over, upper):
-        op = self.operator
-        seed = rho > self.rho_max * (1 + 1e-12)
-        if capped_over is not None and capped_over.any():
-            seed.ravel()[op.cells[op.capped][capped_over]] = True
-        if self.z is not None:
-            seed.ravel()[op.cells[self.z.rows[self.z.values > 0]]] = True
-        width = max(WORKING_WIDTH, 1)
-        guess = None
-        fallback = False
-        while True:
-            ws = op.working_set(seed, width=width)
-            rs = rho.ravel()[op.cells[ws.rows]]
-            problem = ws.problem(rs, rho_max=self.rho_max, upper=None if upper is None else upper[ws.rows])
-            z0 = self._warm_start(ws.rows) if guess is None else guess(ws.rows)
-            try:
-                lcp = self.lcp_solver(problem, z0=z0, inner=self.inner)
-            except (ArithmeticError, RuntimeError, ValueError, np.linalg.LinAlgError):
-                lcp = None  # a breakdown inside an inner solver (a singular factor, say): the fallback's job
-            if lcp is None or not lcp.converged:
-                fallback = True
-                lcp = self.fallback_solver(problem, z0=None)
-                if not lcp.converged:
-                    return None, lcp, fallback, None, (f"the fallback LCP solver did not converge "
-                                                       f"(residual {lcp.residual:.3g})")
-            z = RowValues(ws.rows, lcp.z)
-            if ws.n == op.n or not np.any(lcp.z[ws.boundary] > 0):
-                return z, lcp, fallback, ws.apply(lcp.z), None
-            width *= 4  # the packed zone reaches the set's edge: grow the set, start from this solution
-            self.counters["working_set_growths"] += 1
-            guess = z.at
-
-    def _warm_start(self, rows):
-        """Initial guess of the LCP on ``rows``: the last pressure, linearly extrapolated when two are known."""
-        if self.z is None:
-            return None
-        if self._z_older is None:
-            return self.z.at(rows)
-        return 2.0 * self.z.at(rows) - self._z_older.at(rows)
+        return self._Attempt(rho, out, projection, lo, hi), None
 
     def step(self, dt=None) -> StepInfo:
         """Advance by ``min(dt, stable dt)``; halve dt (up to ``run.max_dt_halvings``) if bounds fail."""
@@ -384,26 +298,26 @@ class Simulation:
                                   f"dt = {dt:.3g} s (after {halvings} halvings): {why}")
             dt *= 0.5
             halvings += 1
-        rho, out, z, lcp, fallback, lo, hi = res
-        self.rho = rho
-        self.evacuated += out
+        self.rho = res.rho
+        self.evacuated += res.out
         self.t += dt
         self.steps += 1
         self.counters["dt_halvings"] += halvings
-        if lcp is not None:
+        projection = res.projection
+        lcp = None if projection is None else projection.lcp
+        fallback = projection is not None and projection.fallback
+        if projection is not None:
             self.counters["pressure_steps"] += 1
             self.counters["lcp_iterations"] += lcp.iterations
             self.counters["inner_iterations"] += lcp.inner_iterations
             self.counters["lcp_seconds"] += lcp.seconds
             self.counters["fallbacks"] += int(fallback)
             self.max_kkt_residual = max(self.max_kkt_residual, lcp.residual)
-            self._z_older = self.z
-            self.z = z
-            self._z_dt = dt
-        elif self.z is not None:
-            self.z = self._z_older = self._z_dt = None
-        self.max_density_seen = max(self.max_density_seen, hi)
-        self.min_density_seen = min(self.min_density_seen, lo)
+            self.projector.accept(projection, dt)
+        else:
+            self.projector.reset()
+        self.max_density_seen = max(self.max_density_seen, res.hi)
+        self.min_density_seen = min(self.min_density_seen, res.lo)
         self._track_evacuation(dt)
         return StepInfo(t=self.t, dt=dt, pressure=lcp is not None, lcp=lcp, halvings=halvings, fallback=fallback)
 
@@ -511,28 +425,20 @@ class Simulation:
     # ------------------------------------------------------------------
     # state, for checkpoints
     # ------------------------------------------------------------------
-    _STATE = ("rho", "z", "_z_older", "_z_dt", "t", "steps", "evacuated", "initial_mass", "counters",
-              "max_kkt_residual", "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac")
+    _STATE = ("rho", "t", "steps", "evacuated", "initial_mass", "counters", "max_kkt_residual",
+              "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac")
 
     def state(self) -> dict:
         """Everything that evolves, copied: :meth:`restore` of it continues the run bit for bit.
 
-        That includes the multigrid hierarchy the next projection would move
-        (:meth:`crowdfv.congestion.GeometricSA.from_stencil`): a fresh one gives the same
-        projection only to round-off.
+        That includes the projector's state (:meth:`crowdfv.congestion.Projector.state`:
+        the last LCP solutions and the multigrid hierarchy the next projection would move).
         """
         import copy
 
         state = {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
-        state["lcp_cache"] = copy.deepcopy(self._lcp_cache(build=False))
+        state.update(self.projector.state())
         return state
-
-    def _lcp_cache(self, *, build):
-        """The floor stencil's cache of the congestion operator (``{}`` when none was needed yet)."""
-        op = self.operator if build else self._op
-        if op is None or (not build and "stencil" not in op.__dict__):
-            return {}
-        return op.stencil.cache
 
     def restore(self, state: dict):
         """Continue from a :meth:`state` of a simulation of the same scene."""
@@ -542,11 +448,7 @@ class Simulation:
             raise ValueError(f"the saved state is on a {np.shape(state['rho'])} grid, this one is {self.grid.shape}")
         for k in self._STATE:
             setattr(self, k, copy.deepcopy(state[k]))
-        saved = state.get("lcp_cache") or {}
-        if saved or self._lcp_cache(build=False):
-            cache = self._lcp_cache(build=True)
-            cache.clear()
-            cache.update(copy.deepcopy(saved))
+        self.projector.restore(state)
 
     # ------------------------------------------------------------------
     # the loop

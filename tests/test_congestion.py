@@ -7,6 +7,7 @@ from hypothesis import given, settings, strategies as st
 import scipy.sparse as sp
 
 from crowdfv import congestion as cg
+from crowdfv.congestion import linear, multigrid
 from crowdfv.grid import Grid
 
 
@@ -108,7 +109,7 @@ def test_inner_solvers_agree(inner):
     op, rs, prob = _over_full(7, 90, holes=0.02, spread=0.3)
     res = cg.active_set(prob, inner=inner)
     _check_projection(op, rs, res, 1.0)
-    assert res.active > cg.AMG_ROWS  # the AMG branch of auto_inner is exercised
+    assert res.active > linear.AMG_ROWS  # the AMG branch of auto_inner is exercised
 
 
 def test_iteration_cap_reports_non_convergence():
@@ -171,8 +172,8 @@ def test_loose_inner_solves_give_the_tight_answer():
 
 def test_the_hierarchy_is_reused_only_on_the_same_rows(monkeypatch):
     built = []
-    real = cg._amg_hierarchy
-    monkeypatch.setattr(cg, "_amg_hierarchy", lambda M: built.append(M.shape[0]) or real(M))
+    real = linear._amg_hierarchy
+    monkeypatch.setattr(linear, "_amg_hierarchy", lambda M: built.append(M.shape[0]) or real(M))
     M = cg.CongestionOperator.from_grid(Grid.from_masks(np.ones((40, 40), bool), np.zeros((40, 40), bool))).L
     M = (M + sp.identity(M.shape[0])).tocsr()
     b = np.ones(M.shape[0])
@@ -203,8 +204,8 @@ def test_stencil_csr_and_ruge_stuben_hierarchies_give_the_same_projection(monkey
 
     op, rs, prob = _over_full(11, 80, holes=0.03, spread=0.35)
     used = []
-    real_rs, real_grid, real_init = cg._amg_hierarchy, cg.GeometricSA.from_stencil.__func__, cg.GeometricSA.__init__
-    monkeypatch.setattr(cg, "_amg_hierarchy", lambda M: used.append("rs") or real_rs(M))
+    real_rs, real_grid, real_init = linear._amg_hierarchy, cg.GeometricSA.from_stencil.__func__, cg.GeometricSA.__init__
+    monkeypatch.setattr(linear, "_amg_hierarchy", lambda M: used.append("rs") or real_rs(M))
     monkeypatch.setattr(cg.GeometricSA, "from_stencil",
                         classmethod(lambda cls, *a, **k: used.append("stencil") or real_grid(cls, *a, **k)))
     monkeypatch.setattr(cg.GeometricSA, "__init__",
@@ -220,11 +221,11 @@ def test_stencil_csr_and_ruge_stuben_hierarchies_give_the_same_projection(monkey
         np.testing.assert_allclose(results[kind].z, results["stencil"].z, atol=1e-9)
 
 
-@pytest.mark.parametrize("omega", [1.0, cg.SA_OMEGA])
+@pytest.mark.parametrize("omega", [1.0, multigrid.SA_OMEGA])
 def test_geometric_hierarchy_survives_one_cell_aggregates_sharing_a_neighbour(monkeypatch, omega):
     # a 30 x 30 packed block with two one-cell spurs on its corner cell (3, 3): (3, 2) and (2, 3) sit
     # alone in their 3 x 3 blocks; at omega = 1 both prolong to the corner cell only (singular coarse)
-    monkeypatch.setattr(cg, "SA_OMEGA", omega)
+    monkeypatch.setattr(multigrid, "SA_OMEGA", omega)
     mask = np.zeros((36, 36), bool)
     mask[3:33, 3:33] = True
     mask[3, 2] = mask[2, 3] = True

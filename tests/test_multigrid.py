@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from crowdfv import _kernels
 from crowdfv import congestion as cg
+from crowdfv.congestion import _kernels, lcp, multigrid, operator
+from crowdfv.congestion import _multigrid_kernels as mg
 from crowdfv.grid import Grid
 
 
@@ -50,9 +51,9 @@ def test_principal_csr_is_scipy_principal_submatrix():
 def test_restrict_reads_large_sets_off_the_stencil(monkeypatch):
     op, rng = _floor(4, 50, 50)
     rows = _blob(op, rng, (25, 20), 18, holes=0.05)
-    monkeypatch.setattr(cg, "AMG_ROWS", 100)  # the stencil path above 100 rows
+    monkeypatch.setattr(operator, "STENCIL_ROWS", 100)  # the stencil path above 100 rows
     fast = op.restrict(rows)
-    monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
+    monkeypatch.setattr(operator, "STENCIL_ROWS", 10**9)
     slow = op.restrict(rows)
     assert (fast.M != slow.M).nnz == 0 and np.array_equal(fast.boundary, slow.boundary)
 
@@ -63,9 +64,9 @@ def test_compiled_working_set_is_the_numpy_one(monkeypatch, width):
     seed = np.zeros(op.shape, bool)
     seed[20:45, 10:50] = rng.uniform(size=(25, 40)) < 0.3
     seed[60, 75] = True
-    monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
+    monkeypatch.setattr(operator, "COMPILED_DILATION_CELLS", 10**9)
     ref = op.working_set(seed, width=width)
-    monkeypatch.setattr(cg, "AMG_ROWS", 10)
+    monkeypatch.setattr(operator, "COMPILED_DILATION_CELLS", 10)
     fast = op.working_set(seed, width=width)
     assert ref.n > 250 and np.array_equal(fast.rows, ref.rows)
 
@@ -81,9 +82,9 @@ def test_compiled_working_set_sorts_capped_exit_rows(monkeypatch):
     op = Simulation(sc).operator
     assert op.capped.any()
     seed = np.ones(op.shape, bool)
-    monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
+    monkeypatch.setattr(operator, "COMPILED_DILATION_CELLS", 10**9)
     ref = op.working_set(seed, width=1)
-    monkeypatch.setattr(cg, "AMG_ROWS", 10)
+    monkeypatch.setattr(operator, "COMPILED_DILATION_CELLS", 10)
     fast = op.working_set(seed, width=1)
     assert np.any(fast.rows >= op.floor_rows) and np.array_equal(fast.rows, ref.rows)
 
@@ -108,9 +109,9 @@ def test_compiled_predictor_is_the_numpy_one(monkeypatch, seed):
     jj, ii = op.coords
     blob = np.where((jj - 40) ** 2 + (ii - 35) ** 2 < 25 ** 2, rng.uniform(0, 3, op.n), 0.0)  # one free boundary
     for guess, width, moved in ((z0, 2, 100), (blob, 0, 0), (blob, 1, 30), (blob, 2, 60), (blob, 3, 90)):
-        monkeypatch.setattr(cg, "AMG_ROWS", 10**9)
+        monkeypatch.setattr(lcp, "COMPILED_PREDICTOR_ROWS", 10**9)
         ref = cg.predict(prob, guess.copy(), sweeps=4, width=width)
-        monkeypatch.setattr(cg, "AMG_ROWS", 10)
+        monkeypatch.setattr(lcp, "COMPILED_PREDICTOR_ROWS", 10)
         fast = cg.predict(prob, guess.copy(), sweeps=4, width=width)
         assert (ref != np.maximum(guess, 0)).sum() > moved  # the sweeps moved many rows
         np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-13)
@@ -128,7 +129,7 @@ def _same_hierarchy(a, b, rng):
 
 
 def test_a_moved_hierarchy_equals_a_fresh_one(monkeypatch):
-    monkeypatch.setattr(cg, "MAX_COARSE", 20)  # several levels on a small floor
+    monkeypatch.setattr(multigrid, "MAX_COARSE", 20)  # several levels on a small floor
     op, rng = _floor(11, 120, 120)
     grid = op.stencil
     assert grid.cache is not None
@@ -184,8 +185,6 @@ def test_a_row_without_an_equation_is_refused():
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_moved_spans_are_the_spans_of_the_new_rows(seed):
-    from crowdfv import _multigrid as mg
-
     rng = np.random.default_rng(seed)
     H, W = 40, 50
     old = np.zeros(H * W, bool)
@@ -223,7 +222,7 @@ def test_a_hierarchy_is_rebuilt_outside_its_frame_and_after_many_moves(monkeypat
     op, rng = _floor(6, 120, 120)
     grid = op.stencil
     grid.cache.clear()
-    monkeypatch.setattr(cg, "MAX_UPDATES", 2)
+    monkeypatch.setattr(multigrid, "MAX_UPDATES", 2)
     counts = [cg.GeometricSA.from_stencil(grid, _blob(op, rng, (45, 45), 40 + k % 2))._updates for k in range(4)]
     assert counts == [0, 1, 2, 0]
     far = cg.GeometricSA.from_stencil(grid, _blob(op, rng, (100, 100), 15))  # outside the frame and its margin

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from crowdfv import congestion as cg
+from crowdfv.congestion import lcp, linear, multigrid, operator, problem, projection
 from crowdfv.scene import SceneError, load_scene, parse_scene
 from crowdfv.simulation import Simulation, SolverError, simulate
 from tests.conftest import make_scene
@@ -97,7 +98,7 @@ def test_a_scene_that_never_packs_never_calls_the_lcp(monkeypatch):
     res = sim.run()
     s = res.summary
     assert s["components"]["lcp"] is False and s["components"]["pressure_steps"] == 0
-    assert sim._op is None  # the congestion operator was never even built
+    assert sim.projector._op is None  # the congestion operator was never even built
     assert s["evacuation_times"]["50%"] is not None
 
 
@@ -196,13 +197,11 @@ def test_a_solver_that_fails_at_large_dt_is_rescued_by_halving():
 
 @pytest.mark.parametrize("width", [1, 3])
 def test_the_projection_on_a_working_set_is_the_projection_on_the_floor(monkeypatch, width):
-    import crowdfv.simulation as simulation
-
     sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.2", "run.t_end=6"])
-    monkeypatch.setattr(simulation, "WORKING_WIDTH", 10**6)  # the whole floor every step
+    monkeypatch.setattr(projection, "WORKING_WIDTH", 10**6)  # the whole floor every step
     ref = Simulation(sc)
     ref.advance_to(6.0)
-    monkeypatch.setattr(simulation, "WORKING_WIDTH", width)
+    monkeypatch.setattr(projection, "WORKING_WIDTH", width)
     sim = Simulation(sc)
     sim.advance_to(6.0)
     assert sim.counters["pressure_steps"] > 50
@@ -214,11 +213,18 @@ def test_the_projection_on_a_working_set_is_the_projection_on_the_floor(monkeypa
     np.testing.assert_allclose(sim.p, ref.p, rtol=0, atol=1e-8 * max(1.0, ref.p.max()))
 
 
+def _small_thresholds(monkeypatch, rows):
+    """Every compiled and multigrid path of the projection from ``rows`` rows on, as on a large floor."""
+    for module, name in ((linear, "AMG_ROWS"), (operator, "STENCIL_ROWS"), (operator, "COMPILED_DILATION_CELLS"),
+                         (lcp, "COMPILED_PREDICTOR_ROWS"), (problem, "MERGE_ROWS")):
+        monkeypatch.setattr(module, name, rows)
+
+
 def test_moved_hierarchies_give_the_projection_of_fresh_ones(monkeypatch):
     # the room at 10 cm with the multigrid path from 60 rows on: its hierarchy follows the packed
     # zone from step to step (moved in place, CongestionOperator.stencil's cache) or is built afresh
     sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.1", "run.t_end=4"])
-    monkeypatch.setattr(cg, "AMG_ROWS", 60)
+    _small_thresholds(monkeypatch, 60)
     moves = []
     real = cg.GeometricSA.from_stencil.__func__
 
@@ -231,7 +237,7 @@ def test_moved_hierarchies_give_the_projection_of_fresh_ones(monkeypatch):
     sim = Simulation(sc)
     sim.advance_to(4.0)
     assert sum(m > 0 for m in moves) > 0.5 * len(moves) > 20
-    monkeypatch.setattr(cg, "MAX_UPDATES", 0)  # always afresh
+    monkeypatch.setattr(multigrid, "MAX_UPDATES", 0)  # always afresh
     moves.clear()
     ref = Simulation(sc)
     ref.advance_to(4.0)
@@ -269,7 +275,7 @@ def test_state_and_restore_carry_the_moved_hierarchy(monkeypatch):
     # above AMG_ROWS the projection moves the floor's last hierarchy: a restored run must move the
     # same one to continue bit for bit
     sc = load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.1", "run.t_end=3"])
-    monkeypatch.setattr(cg, "AMG_ROWS", 60)
+    _small_thresholds(monkeypatch, 60)
     ref = Simulation(sc)
     ref.advance_to(2.0)
     saved = ref.state()

@@ -2,14 +2,16 @@
 the floor's stencil, a merge of sorted row lists, the predictor's projected Gauss-Seidel sweeps.
 
 Plain functions on arrays, each the compiled twin of a few numpy/scipy lines that cost 3-10 ms
-per step at 10^6 cells (``crowdfv bench perf``); the callers use them above
-:data:`crowdfv.congestion.AMG_ROWS` rows only, so small problems never compile them.
+per step at 10^6 cells (``crowdfv bench perf``); the callers use them above a size only
+(:data:`~crowdfv.congestion.operator.STENCIL_ROWS`, :data:`~crowdfv.congestion.operator.COMPILED_DILATION_CELLS`,
+:data:`~crowdfv.congestion.problem.MERGE_ROWS`, :data:`~crowdfv.congestion.lcp.COMPILED_PREDICTOR_ROWS`),
+so small problems never compile them.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from ._jit import njit
+from .._jit import njit
 
 
 @njit(cache=True)
@@ -68,7 +70,7 @@ def principal_csr(DG, EG, NG, WG, gpos, gjj, gii, rows):
 def dilated_rows(seed, rows, j0, j1, i0, i1, width, n_floor):
     """The rows (of the grid map ``rows``, -1 off the operator) of the cells within ``width``
     face steps of ``seed`` (a boolean grid mask true only inside the box ``j0:j1, i0:i1``),
-    sorted: :meth:`crowdfv.congestion.CongestionOperator.working_set`'s dilation by the
+    sorted: :meth:`crowdfv.congestion.operator.CongestionOperator.working_set`'s dilation by the
     4-neighbour cross, on the box. Rows below ``n_floor`` (the floor's) come in grid order;
     capped exit rows after them, so the list is sorted at the end only if there are some.
     """
@@ -120,7 +122,7 @@ def gather_sorted(src, values, rows):
 
 @njit(cache=True)
 def predict_sweeps(indptr, indices, data, c, z, red, tol, width, sweeps):
-    """The predictor of :func:`crowdfv.congestion.predict`, in place on ``z`` (``max(z0, 0)``).
+    """The predictor of :func:`crowdfv.congestion.lcp.predict`, in place on ``z`` (``max(z0, 0)``).
 
     The band: rows within ``width`` (>= 1) neighbours of both a row with ``z > 0`` and one
     with ``z = 0``, and the over-full rows (``c < -tol``) with ``z = 0``; then ``sweeps`` projected

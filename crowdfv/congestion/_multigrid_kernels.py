@@ -30,13 +30,13 @@ no Python call per level or per iteration. The level kernels are inlined
 into their callers (numba IR), which pass the flags ``nine`` as literals: a
 run-time flag inside these loops made them 5-7 times slower. These are plain
 kernels on arrays; the class that builds and owns a hierarchy is
-:class:`crowdfv.congestion.GeometricSA`.
+:class:`crowdfv.congestion.multigrid.GeometricSA`.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from ._jit import njit
+from .._jit import njit
 
 
 @njit(cache=True)
@@ -473,15 +473,6 @@ def frame_rows(DG, gpos, gjj, gii, rows, H, W, oy, ox, check):
         else:
             inside = False
     return diagonal, inside, mask, pos
-
-
-@njit(cache=True, inline="always")
-def _apply_at(D, E, N, NE, NW, x, p, W, nine):
-    acc = D[p] * x[p] + E[p] * x[p + 1] + E[p - 1] * x[p - 1] + N[p] * x[p + W] + N[p - W] * x[p - W]
-    if nine:
-        acc += (NE[p] * x[p + W + 1] + NE[p - W - 1] * x[p - W - 1]
-                + NW[p] * x[p + W - 1] + NW[p - W + 1] * x[p - W + 1])
-    return acc
 
 
 @njit(cache=True, inline="always")
