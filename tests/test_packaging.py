@@ -54,7 +54,8 @@ def test_compiled_kernels_are_cached_outside_the_package(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env.update(CROWDFV_CACHE_DIR=str(cache), OPENBLAS_NUM_THREADS="1")
     code = ("import numpy as np\n"
-            "from crowdfv import _transport_kernels as tk, _kernels as k\n"
+            "from crowdfv import _transport_kernels as tk\n"
+            "from crowdfv.congestion import _kernels as k\n"
             "rho = np.ones((3, 4)); out = np.empty_like(rho)\n"
             "tk.upwind_step(rho, np.zeros((3, 5)), np.zeros((4, 4)), 0.1, 1.0, out)\n"
             "k.gather_sorted(np.array([1, 3]), np.array([1.0, 2.0]), np.array([3]))\n")
