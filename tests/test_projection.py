@@ -1,0 +1,130 @@
+"""The Projector: bounds, working-set growth, warm start, fallback, and its state."""
+
+import numpy as np
+import pytest
+
+from crowdfv import congestion as cg
+from crowdfv.congestion import projection
+from crowdfv.grid import Grid
+
+
+def _room(ny=12, nx=16):
+    floor = np.ones((ny, nx), bool)
+    ex = np.zeros_like(floor)
+    ex[ny // 2, nx - 1] = True  # one door on the east wall
+    floor &= ~ex
+    return Grid.from_masks(floor, ex, h=0.5)
+
+
+def _crowd(grid, rng, *, peak=1.4):
+    rho = np.where(grid.floor, rng.uniform(0.2, 0.9, grid.shape), 0.0)
+    rho[3:8, 9:14] = np.where(grid.floor[3:8, 9:14], rng.uniform(1.0, peak, (5, 5)), 0.0)  # over-full near the door
+    return rho
+
+
+def _project(pr, rho, dt=0.1):
+    bounds = pr.bounds(rho, hi=float(rho.max()), dt=dt)
+    assert bounds is not None
+    proj = pr.project(rho, bounds)
+    assert proj.failure is None
+    new = rho.copy()
+    new.ravel()[pr.operator.cells[proj.z.rows]] += proj.delta
+    return proj, new
+
+
+def test_a_projection_keeps_the_bounds_and_the_mass(rng):
+    grid = _room()
+    pr = cg.Projector(grid, rho_max=1.0)
+    rho = _crowd(grid, rng)
+    proj, new = _project(pr, rho)
+    z = proj.z.values
+    out = float(np.dot(pr.operator.exit_faces[proj.z.rows], z))
+    assert np.all(z >= 0) and proj.lcp.converged and not proj.fallback
+    assert new.max() <= 1.0 + 1e-9 and new.min() >= -1e-12
+    np.testing.assert_allclose(new.sum() + out, rho.sum(), rtol=1e-12)
+    assert np.all(new.ravel()[pr.operator.cells[proj.z.rows[z > 0]]] >= 1.0 - 1e-9)  # pressure only where packed
+    assert pr.bounds(new, hi=float(new.max()), dt=0.1) is None
+
+
+def test_nothing_over_full_needs_no_projection_and_builds_no_operator(rng):
+    grid = _room()
+    pr = cg.Projector(grid, rho_max=1.0)
+    rho = np.where(grid.floor, rng.uniform(0.0, 0.99, grid.shape), 0.0)
+    assert pr.bounds(rho, hi=float(rho.max()), dt=0.1) is None
+    assert pr._op is None and not pr.pressure().any()
+
+
+def test_accept_warm_starts_and_reset_forgets(rng):
+    grid = _room()
+    pr = cg.Projector(grid, rho_max=1.0)
+    rho = _crowd(grid, rng)
+    proj, _ = _project(pr, rho)
+    pr.accept(proj, 0.1)
+    p = pr.pressure()
+    assert np.all(p >= 0) and p.any()
+    np.testing.assert_array_equal(p.ravel()[pr.operator.cells[proj.z.rows]],
+                                  proj.z.values * (grid.cell_area / (0.1 * 1.0)))
+    again, _ = _project(pr, rho)  # the same problem from its own solution: nothing left to do
+    assert again.lcp.iterations <= 1
+    np.testing.assert_allclose(again.z.at(proj.z.rows), proj.z.values, atol=1e-9)
+    pr.accept(again, 0.1)
+    assert pr._z_older is proj.z and pr.z is again.z
+    pr.reset()
+    assert pr.z is None and pr._z_older is None and pr._z_dt is None and not pr.pressure().any()
+
+
+def test_the_working_set_grows_to_the_projection_on_the_floor(monkeypatch, rng):
+    grid = _room(24, 30)
+    rho = np.where(grid.floor, 0.95, 0.0)
+    rho[8:16, 10:18] = 1.3  # the packed zone spreads well past one cell around the over-full block
+    monkeypatch.setattr(projection, "WORKING_WIDTH", 10**6)
+    ref, want = _project(cg.Projector(grid, rho_max=1.0), rho)
+    assert ref.growths == 0
+    monkeypatch.setattr(projection, "WORKING_WIDTH", 1)
+    proj, got = _project(cg.Projector(grid, rho_max=1.0), rho)
+    assert proj.growths > 0
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_a_breakdown_is_the_fallback_solvers_job(rng):
+    def broken(problem, *, z0=None, inner=None):
+        raise np.linalg.LinAlgError("singular")
+
+    grid = _room()
+    pr = cg.Projector(grid, rho_max=1.0, lcp_solver=broken)
+    proj, new = _project(pr, _crowd(grid, rng))
+    assert proj.fallback and proj.lcp.method == "policy_iteration"
+    assert new.max() <= 1.0 + 1e-9
+
+
+def test_a_fallback_that_does_not_converge_is_a_failure(rng):
+    def hopeless(problem, *, z0=None, inner=None):
+        z = np.zeros(problem.c.size)
+        return cg.LCPResult(z=z, w=problem.c.copy(), converged=False, iterations=1, inner_iterations=0,
+                            residual=0.5, active=0, method="hopeless")
+
+    grid = _room()
+    pr = cg.Projector(grid, rho_max=1.0, lcp_solver=hopeless, fallback_solver=hopeless)
+    rho = _crowd(grid, rng)
+    proj = pr.project(rho, pr.bounds(rho, hi=float(rho.max()), dt=0.1))
+    assert proj.z is None and proj.delta is None and proj.fallback
+    assert "did not converge" in proj.failure and "0.5" in proj.failure
+
+
+@pytest.mark.parametrize("steps", [1, 2])
+def test_state_and_restore_continue_bit_for_bit(rng, steps):
+    grid = _room()
+    rho = _crowd(grid, rng)
+    a = cg.Projector(grid, rho_max=1.0)
+    for _ in range(steps):
+        proj, rho = _project(a, rho * 1.05)
+        a.accept(proj, 0.1)
+    saved = a.state()
+    assert set(saved) == {"z", "_z_older", "_z_dt", "lcp_cache"}
+    b = cg.Projector(grid, rho_max=1.0)
+    b.restore(saved)
+    saved["z"].values[:] = -1.0  # the state is a copy
+    assert np.all(b.z.values >= 0)
+    nxt_a, rho_a = _project(a, rho * 1.05)
+    nxt_b, rho_b = _project(b, rho * 1.05)
+    assert np.array_equal(rho_a, rho_b) and np.array_equal(nxt_a.z.values, nxt_b.z.values)
