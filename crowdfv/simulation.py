@@ -31,6 +31,7 @@ True
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -39,8 +40,8 @@ from typing import NamedTuple
 import numpy as np
 
 from . import congestion as cg
-from .congestion.projection import BOUND_TOL
 from . import transport as tr
+from .congestion.projection import BOUND_TOL
 from .desired import face_velocity, scene_distance
 from .fronts import PACKED_FRACTION, track_fronts
 from .grid import build_grid, initial_density
@@ -434,16 +435,12 @@ class Simulation:
         That includes the projector's state (:meth:`crowdfv.congestion.Projector.state`:
         the last LCP solutions and the multigrid hierarchy the next projection would move).
         """
-        import copy
-
         state = {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
         state.update(self.projector.state())
         return state
 
     def restore(self, state: dict):
         """Continue from a :meth:`state` of a simulation of the same scene."""
-        import copy
-
         if np.shape(state["rho"]) != self.grid.shape:
             raise ValueError(f"the saved state is on a {np.shape(state['rho'])} grid, this one is {self.grid.shape}")
         for k in self._STATE:
