@@ -149,7 +149,8 @@ class CongestionOperator:
     def stencil(self) -> GridStencil:
         """``L`` as a 5-point stencil on the padded grid (computed once)."""
         jj, ii = (np.asarray(a, dtype=np.int64) for a in self.coords)
-        H, W, oy, ox, pos, D, E, N, ok = _multigrid_kernels.fine_level(self.L.indptr, self.L.indices, self.L.data, jj, ii)
+        L = self.L
+        H, W, oy, ox, pos, D, E, N, ok = _multigrid_kernels.fine_level(L.indptr, L.indices, L.data, jj, ii)
         if not ok:  # (cannot happen: L couples face neighbours only, symmetrically)
             raise RuntimeError("the congestion operator is not a symmetric 5-point stencil")
         return GridStencil(D=D, E=E, N=N, width=int(W), pos=pos, jj=jj, ii=ii, goy=int(oy), gox=int(ox),
