@@ -2,8 +2,8 @@
 
 Checked on README.md, baselines/README.md and docs/*.md: every relative link and image points to
 an existing file (and a ``#anchor`` to a heading of that file); the README's "Two commands" are
-exactly the main command and the command ``.ci/run`` runs; every ``crowdfv ...`` command in the
-README's code blocks parses with the real command line; the README's scene example is a valid
+exactly the main command and the command ``.ci/run`` runs; every ``crowdfv ...`` command in their
+code blocks parses with the real command line; the README's scene example is a valid
 scene; the README stays short; the architecture figure's script runs.
 """
 
@@ -141,25 +141,27 @@ def test_the_readme_is_short():
     assert n < README_MAX_LINES, f"README.md has {n} lines"
 
 
-def _readme_crowdfv_commands():
-    for info, body in _blocks(README.read_text(encoding="utf-8")):
+def _crowdfv_commands(page):
+    """The ``crowdfv ...`` commands of a page's shell code blocks, as argument lists."""
+    for info, body in _blocks(page.read_text(encoding="utf-8")):
         if info in ("", "sh", "bash", "console"):
             for line in body.splitlines():
                 for part in line.split("&&"):
-                    words = shlex.split(part, comments=True)
-                    if words and words[0] == "crowdfv":
-                        yield words
+                    if part.strip().startswith("crowdfv "):
+                        yield shlex.split(part, comments=True)
 
 
-def test_the_readme_commands_parse():
-    commands = list(_readme_crowdfv_commands())
-    assert len(commands) >= 5
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_commands_in_code_blocks_parse(page):
+    commands = list(_crowdfv_commands(page))
+    if page == README:
+        assert len(commands) >= 5
     parser = build_parser()
     for words in commands:
         try:
             args = parser.parse_args(words[1:])
         except (UsageError, SystemExit) as err:
-            raise AssertionError(f"{shlex.join(words)}: {err}") from None
+            raise AssertionError(f"{page.name}: {shlex.join(words)}: {err}") from None
         assert args.command == words[1]
 
 
