@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numba
 
+from . import __version__
+
 __all__ = ["cache_dir", "njit", "CACHE_ENV"]
 
 _log = logging.getLogger(__name__)
@@ -55,8 +57,6 @@ def cache_dir() -> Path:
     >>> cache_dir().parts[-2]
     'numba'
     """
-    from . import __version__
-
     return _user_cache_root() / "numba" / __version__
 
 

@@ -23,6 +23,8 @@ array([4.5, 3.5, 2.5, 1.5, 0.5])
 from __future__ import annotations
 
 import numpy as np
+import skfmm
+from scipy.ndimage import distance_transform_edt
 
 from .grid import Grid
 from .scene import Point, Scene, SceneError
@@ -78,9 +80,6 @@ def geodesic_distance(grid: Grid, *, target, points=(), source=None):
     SceneError
         When a floor cell cannot reach any target.
     """
-    import skfmm
-    from scipy.ndimage import distance_transform_edt
-
     h = grid.h
     walk = grid.floor | grid.exit
     src = source or grid.source

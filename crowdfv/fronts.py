@@ -40,9 +40,8 @@ def contours(field, level, *, x0, y0, h, smoothing=1.0, solid=None, solid_value=
     ``smoothing`` is the Gaussian sigma in cells (0: none). ``solid`` cells
     take ``solid_value`` (default: below the level) so fronts close along walls.
     """
-    # deferred: scikit-image (and scipy.ndimage) are slow to import, and only front tracking needs them
-    from scipy.ndimage import gaussian_filter
-    from skimage.measure import find_contours
+    from scipy.ndimage import gaussian_filter  # deferred: slow to import, and only front tracking needs it
+    from skimage.measure import find_contours  # deferred: scikit-image is slow to import (fronts only)
 
     f = np.asarray(field, dtype=float)
     low = float(level) - 1.0 if solid_value is None else solid_value

@@ -29,7 +29,10 @@ APPLICATIONS = {"plot", "recording", "compare", "validation", "verification", "b
                 "accuracy", "validate", "verify"}
 FRONT_ENDS = {"matplotlib", "rerun", "baselines"}
 #: the only libraries the core may import inside a function (heavy and optional for a run)
-DEFERRED_ON_PURPOSE = {"tqdm", "matplotlib", "rerun"}
+#: libraries the core may import inside a function, with a comment saying why: optional or slow to import,
+#: and needed only by a part of the package that a run may not use (FiPy's view of the grid, PNG plans,
+#: the fronts, pyamg for LCPs without grid positions)
+DEFERRED_ON_PURPOSE = {"tqdm", "matplotlib", "rerun", "fipy", "PIL", "pyamg", "skimage", "scipy"}
 
 
 def module_name(path: Path) -> str:
