@@ -28,12 +28,17 @@ Static field
     It differs from Kirchner's normalisation ``S = max(D) - D`` only by a
     constant, which cancels in the normalised transition probabilities.
 Initial crowd
-    Every floor cell is occupied independently (one Bernoulli draw per cell)
-    with probability = the expected persons in it, the groups' density
-    integrated over its sub-cells (:func:`initial_probability`): the
-    expected number of persons is density x area (the continuum's initial
-    mass), with at most one per cell. Densities above ``1 / cell^2`` are
-    clipped (with a warning).
+    Exactly ``n = floor(m + 1/2)`` persons, the continuum's initial crowd
+    ``m`` (the groups' density x area on the continuum grid of
+    ``domain.cell``, its ``initial_mass``; :func:`continuum_persons`)
+    rounded to a whole person, for every seed. Each floor cell's expected
+    persons ``p`` is the groups' density integrated over its sub-cells
+    (:func:`initial_probability`); the ``n`` occupied cells are drawn
+    without replacement with inclusion probabilities ``n p / sum(p)``
+    (systematic sampling in a random order of the cells,
+    :func:`place_crowd`), so a cell is occupied with probability
+    proportional to the density over it and only where the persons stand
+    is random. Densities above ``1 / cell^2`` are clipped (with a warning).
 Parallel update
     Every person draws a target among its own cell and its walkable
     neighbours (von Neumann: 4, Moore: 8; a diagonal move needs at least one
@@ -54,12 +59,14 @@ Dynamic field
     diffusion. With ``k_d = 0`` the field has no effect and is not computed.
 Outputs
     Rows at ``t = 0``, every ``run.output_every`` seconds and at
-    ``run.t_end``; since ``dt`` need not divide ``output_every``, each row
-    holds the state at the *first step at or after* its output time and
-    records that step's actual time ``t = step * dt`` (the last row is thus
-    at ``ceil(t_end / dt) * dt >= t_end``). Once everybody has left, no more
-    steps are taken and the remaining rows repeat the (empty) final state at
-    their step times.
+    ``run.t_end``: the continuum's output times. Since ``dt`` need not
+    divide ``output_every``, each row holds the state after the *last step
+    at or before* its output time (the state is held between steps) and
+    records the output time itself, so a row of each model shows the same
+    instant. The last step taken is the last one at or before
+    ``run.t_end``. Once everybody has left, no more steps are taken and the
+    remaining rows repeat the (empty) final state. The evacuation times are
+    step times (``step * dt``).
 
 Everything random goes through one :func:`numpy.random.default_rng`
 generator seeded from ``seed`` (default ``ca.seed``): the same seed gives
@@ -112,6 +119,10 @@ __all__ = [
     "ca_lattice",
     "subsampling",
     "initial_probability",
+    "continuum_persons",
+    "crowd_size",
+    "place_crowd",
+    "output_times",
     "TIMESERIES_COLUMNS",
     "EVACUATION_FRACTIONS",
 ]
@@ -347,6 +358,111 @@ def initial_probability(scene: Scene, grid, fine):
     return np.minimum(p, 1.0)
 
 
+def continuum_persons(scene: Scene) -> float:
+    """The continuum model's initial crowd (persons): the groups' density x area on its grid.
+
+    The same number as the continuum run's ``initial_mass``: the density of
+    :func:`crowdfv.grid.initial_density` on the grid of ``domain.cell``
+    times the cell area, summed.
+
+    >>> from crowdfv.scene import parse_scene
+    >>> scene = parse_scene({"domain": {"bounds": [0, 0, 4, 4], "cell": 0.1},
+    ...                      "crowd": {"max_density": 5.0, "group": [{"rect": [0, 0, 1.5, 3], "density": 2.25}]},
+    ...                      "run": {"t_end": 1}})
+    >>> round(continuum_persons(scene), 6), crowd_size(continuum_persons(scene))
+    (10.125, 10)
+    """
+    grid = build_grid(scene)
+    with warnings.catch_warnings():
+        # an empty crowd is reported once, by initial_probability on the CA's own raster
+        warnings.filterwarnings("ignore", message=".*the crowd is empty", category=UserWarning)
+        rho = initial_density(scene, grid)
+    return float(rho.sum() * grid.cell_area)
+
+
+def crowd_size(mass: float) -> int:
+    """Whole persons of a crowd of ``mass`` persons: rounded half up, ``floor(mass + 1/2)``.
+
+    >>> crowd_size(101.25), crowd_size(93.6), crowd_size(2.5), crowd_size(0.0)
+    (101, 94, 3, 0)
+    """
+    return int(math.floor(float(mass) + 0.5))
+
+
+def inclusion_probabilities(p, n: int):
+    """Per-cell probabilities ``pi`` proportional to ``p``, at most 1, summing to ``n``.
+
+    ``pi = n p / sum(p)``; cells where that exceeds 1 get 1 and the others
+    share the rest in proportion to ``p`` (repeated until none exceeds 1).
+    Needs ``n <= count(p > 0)``.
+
+    >>> inclusion_probabilities(np.array([0.5, 0.5, 0.0, 1.0]), 2).tolist()
+    [0.5, 0.5, 0.0, 1.0]
+    >>> inclusion_probabilities(np.array([0.2, 0.2, 0.9]), 2).round(3).tolist()
+    [0.5, 0.5, 1.0]
+    """
+    p = np.asarray(p, dtype=float)
+    pi = np.zeros_like(p)
+    free = p > 0
+    if n > int(free.sum()):
+        raise ValueError(f"{n} persons need as many cells with p > 0, there are {int(free.sum())}")
+    capped = np.zeros_like(free)
+    while n > 0:
+        left = n - int(capped.sum())
+        pi[free] = left * p[free] / p[free].sum() if left > 0 else 0.0
+        over = free & (pi >= 1.0)
+        if not over.any():
+            break
+        pi[over] = 1.0
+        capped |= over
+        free &= ~over
+    return pi
+
+
+def place_crowd(p, n: int, rng):
+    """``n`` occupied cells drawn without replacement, cell ``k`` with probability ``pi_k`` ∝ ``p_k``.
+
+    Systematic sampling in a random order of the cells: the cells are
+    shuffled, their inclusion probabilities ``pi``
+    (:func:`inclusion_probabilities`) laid end to end on ``[0, n)``, and the
+    cells under the points ``u, u + 1, ..., u + n - 1`` (``u`` uniform on
+    ``[0, 1)``) are taken. Each cell is taken with probability exactly
+    ``pi_k`` and exactly ``n`` cells are taken. When fewer than ``n`` cells
+    have ``p > 0``, all of them are taken, with a ``UserWarning``.
+
+    Returns a bool array of the shape of ``p``.
+
+    >>> rng = np.random.default_rng(0)
+    >>> occ = place_crowd(np.full((4, 5), 0.35), 7, rng)
+    >>> int(occ.sum()), occ.shape
+    (7, (4, 5))
+    """
+    p = np.asarray(p, dtype=float)
+    flat = p.ravel()
+    cells = int(np.count_nonzero(flat > 0))
+    n = int(n)
+    if n > cells:
+        warnings.warn(f"{n} persons do not fit in the {cells} cells that the crowd covers on the CA lattice (one "
+                      f"person per cell); placing {cells}", UserWarning, stacklevel=2)
+        n = cells
+    occ = np.zeros(flat.size, dtype=bool)
+    if n <= 0:
+        return occ.reshape(p.shape)
+    pi = inclusion_probabilities(flat, n)
+    order = rng.permutation(flat.size)
+    edges = np.cumsum(pi[order])
+    edges *= n / edges[-1]
+    u = rng.random()
+    # cell k of the order holds the points in (edges[k-1], edges[k]]; a cell of pi = 0 holds none
+    k = np.searchsorted(edges, u + np.arange(n), side="left")
+    chosen = np.unique(order[np.minimum(k, flat.size - 1)])
+    if chosen.size < n:  # round-off put two points in one cell of pi ~ 1: add the likeliest untaken cells
+        rest = np.setdiff1d(np.flatnonzero(pi > 0), chosen)
+        chosen = np.concatenate([chosen, rest[np.argsort(-pi[rest], kind="stable")[: n - chosen.size]]])
+    occ[chosen] = True
+    return occ.reshape(p.shape)
+
+
 @dataclass
 class CAResult:
     """The outcome of :func:`run_ca`; the arrays hold one entry per output row.
@@ -426,6 +542,10 @@ class CASimulation:
         Steps taken so far.
     evacuated, n0 : int
         Persons who have left; persons at the start.
+    continuum_persons : float
+        The continuum model's initial crowd on this scene
+        (:func:`continuum_persons`); without ``initial``, ``n0`` is it
+        rounded to a whole person (:func:`crowd_size`).
     static_field : (ny, nx) ndarray
         ``S = -D / cell`` (nan on solid cells).
     """
@@ -499,9 +619,10 @@ class CASimulation:
         self._friction = float(ca.friction)
 
         # the crowd
+        self.continuum_persons = continuum_persons(scene)
         if initial is None:
             p = initial_probability(scene, grid, fine)
-            occ0 = (self.rng.random((ny, nx)) < p) & floor
+            occ0 = place_crowd(np.where(floor, p, 0.0), crowd_size(self.continuum_persons), self.rng)
         else:
             occ0 = np.asarray(initial, dtype=bool)
             if occ0.shape != grid.shape:
@@ -569,6 +690,10 @@ class CASimulation:
     def step_index(self, t):
         """Index of the first step at or after time ``t`` (s)."""
         return max(0, math.ceil(t / self.dt - 1e-9))
+
+    def last_step_at(self, t):
+        """Index of the last step at or before time ``t`` (s)."""
+        return max(0, math.floor(t / self.dt + 1e-9))
 
     # --- dynamics ---------------------------------------------------------------
     def step(self):
@@ -664,12 +789,27 @@ class CASimulation:
 # ----------------------------------------------------------------------------
 # Runs and outputs
 # ----------------------------------------------------------------------------
+def output_times(run):
+    """The output times: ``0, output_every, 2 output_every, ...`` up to ``t_end``, and ``t_end``.
+
+    The continuum's output times (:meth:`crowdfv.Simulation.output_times`).
+
+    >>> from crowdfv.scene import RunParams
+    >>> output_times(RunParams(t_end=2.5, output_every=1.0))
+    [0.0, 1.0, 2.0, 2.5]
+    """
+    n = int(math.floor(run.t_end / run.output_every + 1e-9))
+    times = [k * run.output_every for k in range(n + 1)]
+    if run.t_end - times[-1] > 1e-9 * max(1.0, run.t_end):
+        times.append(run.t_end)
+    return times
+
+
 def _output_steps(sim, run):
-    n_end = sim.step_index(run.t_end)
-    k_max = int(math.floor(run.t_end / run.output_every + 1e-9))
-    steps = {sim.step_index(k * run.output_every) for k in range(k_max + 1)}
-    steps.add(n_end)
-    return sorted(s for s in steps if s <= n_end), n_end
+    """Output times and, for each, the last step at or before it (the state that row holds)."""
+    times = output_times(run)
+    steps = [sim.last_step_at(t) for t in times]
+    return times, steps, steps[-1]
 
 
 def _thresholds(n0, tolerance):
@@ -733,18 +873,25 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
     wall0 = time.perf_counter()
     sim = CASimulation(scene, initial=initial)
     setup = time.perf_counter() - wall0
-    out_steps, n_end = _output_steps(sim, scene.run)
-    out_set = set(out_steps)
+    out_times, out_steps, n_end = _output_steps(sim, scene.run)
     thresholds = _thresholds(sim.n0, scene.run.evacuated_tolerance)
     pending = sorted(thresholds.items(), key=lambda kv: kv[1])
     times = {name: None for name in EVACUATION_FRACTIONS}
     rows, frames = [], []
+    next_out = 0
 
-    def record(step_no):
-        rows.append((step_no * sim.dt, sim.inside, sim.evacuated, sim.congested_area(), sim.max_density()))
+    def record(k):
+        rows.append((out_times[k], sim.inside, sim.evacuated, sim.congested_area(), sim.max_density()))
         frames.append((sim.positions(), sim.ids))
         for h in handlers:
-            h.output(sim, {**dict(zip(TIMESERIES_COLUMNS, rows[-1])), "step": step_no})
+            h.output(sim, {**dict(zip(TIMESERIES_COLUMNS, rows[-1])), "step": sim.steps})
+
+    def record_due():
+        """The rows whose output time has been reached (the state is held until the next step)."""
+        nonlocal next_out
+        while next_out < len(out_times) and out_steps[next_out] <= sim.steps:
+            record(next_out)
+            next_out += 1
 
     def reached(step_no):
         while pending and sim.evacuated >= pending[0][1]:
@@ -753,7 +900,7 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
     for h in handlers:
         h.start(sim)
     reached(0)
-    record(0)
+    record_due()
     bar = None
     if progress:
         from tqdm import tqdm
@@ -767,17 +914,16 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
                 bar.update(1)
             if pending:
                 reached(sim.steps)
-            if sim.steps in out_set:
-                record(sim.steps)
+            record_due()
     except KeyboardInterrupt:
         interrupted = True
     finally:
         if bar is not None:
             bar.close()
     if not interrupted:
-        for s in out_steps:
-            if s > sim.steps:  # everybody has left: the empty state at the remaining output times
-                record(s)
+        while next_out < len(out_times):  # everybody has left: the empty state at the remaining output times
+            record(next_out)
+            next_out += 1
     wall = time.perf_counter() - wall0
 
     cols = [np.array(c) for c in zip(*rows)]
@@ -797,6 +943,7 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
         "setup_seconds": setup,
         "initial_persons": sim.n0,
         "initial_mass": float(sim.n0),
+        "continuum_persons": sim.continuum_persons,
         "inside": sim.inside,
         "evacuated": sim.evacuated,
         "max_density": float(cols[4].max()),
@@ -804,7 +951,10 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
         "person_updates": sim.person_updates,
         "interrupted": interrupted,
         "rules": {
-            "output_times": "state at the first step at or after each output time; t is that step's time",
+            "output_times": "t: the output times (the continuum's); each row holds the state after the last step "
+                            "at or before its t",
+            "initial_crowd": "continuum_persons rounded half up to a whole person, placed by systematic sampling "
+                             "with inclusion probabilities proportional to the groups' density",
             "static_field": "S = -D / cell (geodesic distance in cells)",
             "dynamic_field": "mean-field: deterministic diffusion (alpha) and decay (delta) of the bosons",
             "conflicts": "with probability friction nobody moves, else one uniformly chosen winner",
@@ -909,6 +1059,7 @@ def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
         "parameters": scene.to_dict(),
         "dt": results[0].dt,
         "initial_persons": [res.n0 for res in results],
+        "continuum_persons": results[0].summary["continuum_persons"],
         "evacuation_times": stats,
         "wall_seconds": time.perf_counter() - wall0,
         "std": "sample standard deviation (ddof = 1)",

@@ -143,10 +143,11 @@ class ComparisonResult:
 def comparison_table(t_fv, evacuated_fv, t_ca, evacuated_ca_runs):
     """Columns of ``comparison.csv`` on the continuum's output times.
 
-    The automaton's rows sit at its step times (the first step at or after
-    each output time); its mean and sample standard deviation (``ddof = 1``,
-    0 for one run) over the runs are interpolated linearly onto ``t_fv``
-    (held constant past its last row). ``difference = evacuated_fv -
+    The automaton's rows sit at the continuum's output times when both run
+    the same scene (:func:`baselines.ca.run_ca`); its mean and sample
+    standard deviation (``ddof = 1``, 0 for one run) over the runs are
+    interpolated linearly onto ``t_fv`` (the identity on equal times; held
+    constant past its last row). ``difference = evacuated_fv -
     evacuated_ca_mean`` (persons).
 
     >>> tab = comparison_table([0.0, 1.0, 2.0], [0.0, 1.0, 3.0], [0.0, 1.2, 2.4], [[0, 2, 2], [0, 0, 2]])
@@ -246,7 +247,10 @@ def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_han
             "std": "sample standard deviation (ddof = 1); null for a single run",
         },
         "difference": _difference_stats(table, m0),
-        "initial": {"fv_mass": m0, "ca_persons_mean": float(np.mean(persons))},
+        "initial": {"fv_mass": m0, "ca_persons": persons[0] if len(set(persons)) == 1 else persons,
+                    "ca_persons_mean": float(np.mean(persons)),
+                    "placement": "the automaton places the continuum's initial mass rounded half up to a whole "
+                                 "person, floor(fv_mass + 1/2), in every run; only where they stand is random"},
         "parameters": {
             "rho_max": scene.crowd.max_density,
             "rho_max_source": (notes or {}).get("rho_max_source"),
@@ -260,8 +264,8 @@ def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_han
             "t_end": scene.run.t_end,
             "scene": scene.to_dict(),
         },
-        "interpolation": "the automaton's rows (at its step times) are interpolated linearly onto the continuum's "
-                         "output times",
+        "interpolation": "the automaton's rows are at the continuum's output times (each holds the state after its "
+                         "last step at or before that time); other times are interpolated linearly",
         "wall_seconds": {"fv": t_fv_wall, "ca": t_ca_wall},
         "outputs": {"fv": "fv/", "ca": "ca/", "table": "comparison.csv"},
     }

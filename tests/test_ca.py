@@ -16,8 +16,12 @@ from baselines.ca import (
     _diffusion_operator,
     _links,
     ca_lattice,
+    continuum_persons,
+    crowd_size,
+    inclusion_probabilities,
     initial_probability,
     neighbour_offsets,
+    place_crowd,
     run_ca,
     run_ensemble,
 )
@@ -113,26 +117,55 @@ def test_same_seed_same_run_different_seed_different_run():
     np.testing.assert_array_equal(a.evacuated, d.evacuated)
 
 
-def test_initial_persons_expected_number_and_reproducible():
+def test_initial_persons_are_the_continuums_count_rounded_for_every_seed():
     scene = parse_scene({
-        "domain": {"bounds": [0, 0, 10, 10], "cell": 0.4, "exit": [{"rect": [9.6, 4.4, 10.0, 5.6]}]},
-        "crowd": {"max_density": 6.25, "speed": 1.3, "group": [{"rect": [0, 0, 5.1, 10], "density": 1.0}]},
+        "domain": {"bounds": [0, 0, 10, 10], "cell": 0.1, "exit": [{"rect": [9.6, 4.4, 10.0, 5.6]}],
+                   "wall": [{"rect": [3.0, 3.0, 3.5, 7.0]}]},
+        "crowd": {"max_density": 6.25, "speed": 1.3, "group": [{"rect": [0, 0, 5.1, 10], "density": 1.03}]},
         "run": {"t_end": 60.0, "output_every": 1.0},
     })
-    sim = CASimulation(scene, seed=0)
+    from crowdfv.simulation import Simulation
+
+    m = Simulation(scene).initial_mass
+    assert continuum_persons(scene) == pytest.approx(m, rel=1e-12)
+    assert m == pytest.approx(1.03 * (5.1 * 10 - 0.5 * 4), rel=1e-9)   # density x floor area
+    n = crowd_size(m)
+    assert n == round(m) == 50
     grid, fine = ca_lattice(scene)
     p = initial_probability(scene, grid, fine)
-    expected = p.sum()
-    assert expected == pytest.approx(1.0 * 5.1 * 10, rel=1e-9)        # density x area
     assert p.max() <= 1.0 and not p[~grid.floor].any()
-    counts = []
-    for seed in range(60):
+    occ, placements = [], set()
+    for seed in range(80):
         sim = CASimulation(scene, seed=seed)
+        assert sim.n0 == n and sim.continuum_persons == pytest.approx(m, rel=1e-12)
         assert not (sim.occupancy & (p == 0)).any()
-        counts.append(sim.n0)
-    sd = math.sqrt((p * (1 - p)).sum())
-    assert abs(np.mean(counts) - expected) < 4 * sd / math.sqrt(len(counts))
+        occ.append(sim.occupancy)
+        placements.add(sim.occupancy.tobytes())
+    assert len(placements) == 80                                        # randomness is in where they stand
+    # each cell is occupied with probability n p / sum(p): check it on the crowd's left and right halves
+    pi = n * p / p.sum()
+    mean = np.mean(occ, axis=0)
+    for cols in (slice(0, 6), slice(6, 13)):
+        want = pi[:, cols].sum()
+        assert abs(mean[:, cols].sum() - want) < 4 * math.sqrt(want * (1 - want / n) / len(occ)) + 1e-9
     np.testing.assert_array_equal(CASimulation(scene, seed=5).occupancy, CASimulation(scene, seed=5).occupancy)
+
+
+def test_place_crowd_takes_exactly_n_cells_with_the_given_probabilities():
+    rng = np.random.default_rng(1)
+    p = np.array([0.1, 0.9, 0.0, 0.5, 0.5, 1.0, 0.3, 0.7])
+    n = 3
+    pi = inclusion_probabilities(p, n)
+    assert pi.sum() == pytest.approx(n) and pi.max() <= 1.0
+    np.testing.assert_allclose(pi[[0, 1, 3, 4, 6, 7]] / p[[0, 1, 3, 4, 6, 7]], n / p.sum())
+    draws = np.array([place_crowd(p, n, rng) for _ in range(4000)])
+    assert (draws.sum(axis=1) == n).all() and not draws[:, 2].any()
+    np.testing.assert_allclose(draws.mean(axis=0), pi, atol=4 * math.sqrt(0.25 / 4000))
+    # probabilities above 1 are capped and the rest shared in proportion
+    pi = inclusion_probabilities(np.array([0.1, 0.1, 1.0, 0.8]), 3)
+    np.testing.assert_allclose(pi, [0.5, 0.5, 1.0, 1.0])
+    with pytest.warns(UserWarning, match="do not fit"):
+        assert place_crowd(np.array([0.5, 0.5, 0.0]), 3, rng).sum() == 2
 
 
 def test_density_above_one_per_cell_is_clipped_with_a_warning():
@@ -392,9 +425,7 @@ def test_run_ca_outputs(tmp_path):
     assert tuple(header) == TIMESERIES_COLUMNS
     t = ts[:, 0]
     want = np.arange(0, 8) * 1.0
-    assert t[0] == 0.0 and len(t) == len(want)
-    assert np.all(t >= want - 1e-9) and np.all(t < want + dt)       # first step at or after each output time
-    np.testing.assert_allclose(t / dt, np.round(t / dt), atol=1e-9)  # actual step times
+    np.testing.assert_array_equal(t, want)                          # the continuum's output times
     assert np.all(ts[:, 1] + ts[:, 2] == res.n0)
     assert np.all(np.diff(ts[:, 2]) >= 0)
     assert np.all(ts[:, 3] >= 0) and np.all(ts[:, 3] <= ts[:, 1] * H * H + 1e-9)
@@ -406,7 +437,8 @@ def test_run_ca_outputs(tmp_path):
     assert summary["seed"] == 11 and summary["parameters"]["ca"]["seed"] == 11
     assert summary["parameters"]["run"]["t_end"] == 7.0
     assert summary["initial_persons"] == res.n0
-    assert summary["steps"] == res.steps == math.ceil(7.0 / dt - 1e-9)
+    assert summary["steps"] == res.steps == math.floor(7.0 / dt + 1e-9)   # the last step at or before t_end
+    assert summary["t"] == 7.0
     assert summary["wall_seconds"] > 0
     assert set(summary["evacuation_times"]) == {"50%", "90%", "99%", "100%"}
     assert summary["evacuation_times"]["100%"] is None              # 7 s is too short for 140 persons
@@ -427,7 +459,7 @@ def test_run_ca_until_everybody_left_then_rows_continue(tmp_path):
     res = run_ca(room(density=0.5, t_end=60.0, output_every=5.0), out_dir=tmp_path, seed=0)
     assert res.evacuation_times["100%"] is not None
     assert res.steps * res.dt == pytest.approx(res.evacuation_times["100%"])
-    assert res.t[-1] >= 60.0 and res.inside[-1] == 0
+    assert res.t[-1] == 60.0 and res.inside[-1] == 0
     times = [res.evacuation_times[k] for k in ("50%", "90%", "99%", "100%")]
     assert times == sorted(times)
 

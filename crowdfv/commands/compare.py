@@ -60,7 +60,10 @@ def main(args) -> int:
                 return "-"
             return fmt(mean) + (f" +- {std:.2f}" if std is not None else "")
 
+        ini = s["initial"]
+        ca_n = ini["ca_persons"] if isinstance(ini["ca_persons"], int) else f"{ini['ca_persons_mean']:g} (mean)"
         print(f"{args.out}: rho_max = {scene.crowd.max_density:g} persons/m^2, speed {scene.crowd.speed:g} m/s; "
+              f"persons: continuum {ini['fv_mass']:.6g}, automaton {ca_n}; "
               f"evacuated 50/90/100 %: continuum {', '.join(fmt(tf[k]) for k in ('50%', '90%', '100%'))}; "
               f"automaton ({s['ca_ensemble']['runs']} run{'s' if s['ca_ensemble']['runs'] > 1 else ''}) "
               f"{', '.join(fmt_ca(k) for k in ('50%', '90%', '100%'))}; largest difference "
