@@ -8,8 +8,14 @@ of raw density (whose values near rho_max give hundreds of noise islands):
 - crowd edge: the level ``edge_fraction * rho_ref`` of the smoothed density.
 
 Contours come from :func:`skimage.measure.find_contours` (marching squares,
-linear interpolation between cell centres: sub-cell positions), on a field
-padded with one cell of "outside" so that every contour closes.
+linear interpolation between cell centres: sub-cell positions). Walls
+(solid cells) and the outside of the box neither add to the smoothing nor
+dilute it (normalised convolution over the floor), and a solid cell next
+to the floor takes the mirror value ``2 level - f`` of its largest floor
+neighbour ``f`` (kept below the level), so that a contour meets a wall at
+the wall's face: a front ends at walls instead of half a cell short, and a
+crowd's edge along a wall runs on its face, not into it. A ring of solid
+cells around the box closes every contour.
 
 Examples
 --------
@@ -24,6 +30,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,29 +41,112 @@ __all__ = ["contours", "contour_length", "contour_area", "Fronts", "track_fronts
 PACKED_FRACTION = 1.0 - 1e-6
 
 
-def contours(field, level, *, x0, y0, h, smoothing=1.0, solid=None, solid_value=None):
+def contours(field, level, *, x0, y0, h, smoothing=1.0, solid=None):
     """Closed contours of ``field`` at ``level``, in metres, as a list of ``(m, 2)`` arrays (x, y).
 
-    ``smoothing`` is the Gaussian sigma in cells (0: none). ``solid`` cells
-    take ``solid_value`` (default: below the level) so fronts close along walls.
+    ``smoothing`` is the Gaussian sigma in cells (0: none), a normalised
+    convolution over the floor (the cells not ``solid``). Solid cells and
+    the outside of the box are walls: a contour meets them at their faces
+    (see the module docstring).
+
+    >>> f = np.zeros((3, 6)); f[:, :2] = 1.0                 # the left 2 columns above the level
+    >>> solid = np.zeros((3, 6), bool); solid[:, 3] = True   # a wall in column 3
+    >>> c, = contours(f, 0.5, x0=0.0, y0=0.0, h=1.0, smoothing=0.0, solid=solid)
+    >>> float(c[:, 0].min()), float(c[:, 0].max()), float(c[:, 1].min()), float(c[:, 1].max())
+    (0.0, 2.0, 0.0, 3.0)
     """
     from scipy.ndimage import gaussian_filter
     from skimage.measure import find_contours
 
+    lvl = float(level)
     f = np.asarray(field, dtype=float)
-    low = float(level) - 1.0 if solid_value is None else solid_value
-    if solid is not None:
-        f = np.where(solid, low, f)
+    floor = np.ones(f.shape, dtype=bool) if solid is None else ~np.asarray(solid, dtype=bool)
+    floor = np.pad(floor, 1, mode="constant", constant_values=False)   # the box's outside is a wall
+    f = np.where(floor, np.pad(f, 1, mode="constant", constant_values=0.0), 0.0)
     if smoothing > 0:
-        f = gaussian_filter(f, sigma=smoothing, mode="nearest")
-        if solid is not None:
-            f = np.where(solid, low, f)
-    f = np.pad(f, 1, mode="constant", constant_values=min(low, float(f.min()) - 1.0))
+        weight = gaussian_filter(floor.astype(float), sigma=smoothing, mode="constant")
+        f = gaussian_filter(f, sigma=smoothing, mode="constant")
+        f = np.where(floor, f / np.where(weight > 0, weight, 1.0), 0.0)
+    f = _wall_values(f, floor, lvl)
     out = []
-    for c in find_contours(f, level):
+    for c in find_contours(f, lvl):
+        c = _end_at_faces(c, floor)
         xy = np.column_stack([x0 + (c[:, 1] - 1 + 0.5) * h, y0 + (c[:, 0] - 1 + 0.5) * h])
         out.append(xy)
     return out
+
+
+def _wall_values(f, floor, level):
+    """``f`` on the floor; on a solid cell ``min(2 level - max of its floor neighbours, level - margin)``.
+
+    Linear interpolation between a floor cell of value ``a >= level`` and its
+    solid neighbour of value ``2 level - a`` crosses the level half-way, at
+    the face between them. Solid cells without a floor neighbour (4-way) get
+    ``level - 1 - |level|``; every solid cell stays below the level, so
+    contours close along walls.
+    """
+    ny, nx = f.shape
+    best = np.full(f.shape, -np.inf)
+    g = np.where(floor, f, -np.inf)
+    best[1:, :] = np.maximum(best[1:, :], g[:-1, :])
+    best[:-1, :] = np.maximum(best[:-1, :], g[1:, :])
+    best[:, 1:] = np.maximum(best[:, 1:], g[:, :-1])
+    best[:, :-1] = np.maximum(best[:, :-1], g[:, 1:])
+    margin = 1e-6 * max(abs(level), 1.0)
+    low = level - 1.0 - abs(level)
+    wall = np.where(np.isfinite(best), np.minimum(2.0 * level - best, level - margin), low)
+    return np.where(floor, f, wall)
+
+
+def _end_at_faces(c, floor):
+    """Square off the corner where a contour leaves the floor for a wall face.
+
+    ``c`` holds marching-squares vertices ``(row, col)`` in cell-centre
+    index coordinates. Where a vertex ``P`` crossing between two floor
+    cells of a row (column) next to a wall is followed (or preceded) by a
+    vertex ``Q`` on that wall's face, the segment ``P Q`` cuts the corner
+    of the cell; the foot of ``P`` on the face, ``R``, is put between them,
+    so the front meets the wall at its own position along it.
+    """
+    if len(c) < 2:
+        return c
+    ny, nx = floor.shape
+
+    def on_line(v):
+        return abs(v - round(v)) < 1e-9
+
+    def is_floor(j, i):
+        return 0 <= j < ny and 0 <= i < nx and bool(floor[j, i])
+
+    def foot(p, q):
+        for a in (0, 1):                       # a: the axis along which p sits on a line of cell centres
+            b = 1 - a
+            if not on_line(p[a]) or on_line(p[b]) or not on_line(q[a] - 0.5):
+                continue
+            side = q[a] - p[a]
+            if abs(abs(side) - 0.5) > 1e-9:
+                continue
+            k = int(math.floor(p[b] + 0.5))        # the cell whose face the foot lies on
+            inner = [int(round(p[a])), k]
+            outer = [int(round(p[a] + 2 * side)), k]
+            if a == 1:
+                inner.reverse()
+                outer.reverse()
+            if is_floor(*inner) and not is_floor(*outer):
+                r = np.empty(2)
+                r[a], r[b] = q[a], p[b]
+                return r
+        return None
+
+    out = [c[0]]
+    for p, q in zip(c[:-1], c[1:]):
+        r = foot(p, q)
+        if r is None:
+            r = foot(q, p)
+        if r is not None:
+            out.append(r)
+        out.append(q)
+    return np.array(out)
 
 
 def contour_length(xy):
