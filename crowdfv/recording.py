@@ -23,7 +23,14 @@ Continuum model (``/fv``):
 - ``/fv/pressure``: ``DepthImage`` of p (m^2/s), ``uint16`` over
   ``[0, max p of the frame]`` (step ``max p / 65535``; the frame's scale is
   its ``meter``), colormap inferno;
-- ``/fv/map`` (static): walls grey, exits red, floor transparent;
+- ``/fv/map`` (static): a ``SegmentationImage`` of the cells (class 0
+  floor, 1 wall, 2 exit; :data:`MAP_CLASSES`) with its
+  ``AnnotationContext``: walls grey, exits red, the floor fully
+  transparent. Drawn opaque (``opacity = 1``) above the density
+  (:data:`DRAW_ORDER`), so walls and exits show their own colours at full
+  strength and the density shows through the floor (an RGBA image over
+  another image is blended about 50 % by the viewer, and opaque RGBA
+  turns the transparent floor black);
 - ``/fv/fronts/packed``, ``/fv/fronts/edge``: ``LineStrips2D`` of the
   packed zone's boundary and the crowd's edge (:meth:`Simulation.fronts`);
 - ``/fv/series/{inside,evacuated,exit_flow,congested_area,lcp_iterations}``:
@@ -45,10 +52,15 @@ Automaton (``/ca``):
 
 Images, fronts and persons are logged every ``record_every`` seconds (the
 first output at or after each multiple, and the last output), the scalars
-at every output. The default blueprint (saved in the file) puts the
-continuum on the left (tabs: density, pressure), the automaton on the
-right, and the curves of both below (tabs: evacuated, exit flow, inside,
-congested area, LCP iterations).
+at every output. Both models' rows are at the same output times (the
+automaton holds the state of its last step at or before each), so at any
+cursor time both panels show the same instant. Layers, bottom to top
+(:data:`DRAW_ORDER`): density or pressure, map, fronts, persons. The
+default blueprint (saved in the file) puts the continuum on the left
+(tabs: density, pressure), the automaton on the right, and the curves of
+both below (tabs: evacuated, exit flow, inside, congested area, LCP
+iterations; it opens on evacuated, each legend in a corner that the
+curves leave free).
 
 Examples
 --------
@@ -70,7 +82,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 __all__ = ["quantise", "dequantise", "quantisation_step", "Recording", "FVRecorder", "CARecorder", "blueprint",
-           "TIMELINE", "DENSITY_DTYPE", "PRESSURE_DTYPE", "FV_SERIES", "CA_SERIES"]
+           "TIMELINE", "DENSITY_DTYPE", "PRESSURE_DTYPE", "FV_SERIES", "CA_SERIES", "PLOT_ORDER", "DRAW_ORDER",
+           "MAP_CLASSES", "map_classes"]
 
 #: the timeline shared by both models: seconds of simulated time
 TIMELINE = "time"
@@ -78,6 +91,10 @@ DENSITY_DTYPE = np.uint8
 PRESSURE_DTYPE = np.uint16
 FV_SERIES = ("inside", "evacuated", "exit_flow", "congested_area", "lcp_iterations")
 CA_SERIES = ("inside", "evacuated", "exit_flow", "congested_area")
+#: the curves' tabs, left to right (the first is open)
+PLOT_ORDER = ("evacuated", "exit_flow", "inside", "congested_area", "lcp_iterations")
+#: draw order of the 2D layers (higher is on top)
+DRAW_ORDER = {"density": 0.0, "pressure": 0.0, "map": 10.0, "fronts": 20.0, "persons": 30.0}
 
 FV_COLOUR = (31, 119, 180)
 CA_COLOUR = (255, 127, 14)
@@ -86,6 +103,11 @@ EDGE_COLOUR = (255, 255, 255)
 WALL_COLOUR = (90, 90, 90, 255)
 EXIT_COLOUR = (214, 39, 40, 255)
 PERSON_COLOUR = (255, 255, 255)
+#: class ids of the map image: (id, label, RGBA); the floor is transparent
+MAP_CLASSES = ((0, "floor", (0, 0, 0, 0)), (1, "wall", WALL_COLOUR), (2, "exit", EXIT_COLOUR))
+#: where each time-series legend sits: a corner the curves leave free
+_LEGEND_CORNER = {"evacuated": "RightBottom", "exit_flow": "RightTop", "inside": "RightTop",
+                  "congested_area": "RightTop", "lcp_iterations": "RightTop"}
 
 _SERIES_TITLES = {
     "evacuated": "Evacuated (persons)",
@@ -134,17 +156,35 @@ def _grid_transform(grid):
     return rr.Transform3D(translation=[grid.x0, -top, 0.0], scale=[grid.h, grid.h, 1.0])
 
 
-def _map_image(grid):
-    rgba = np.zeros((*grid.shape, 4), dtype=np.uint8)
-    rgba[grid.solid] = WALL_COLOUR
-    rgba[grid.exit] = EXIT_COLOUR
-    return rr.Image(_flip(rgba), color_model="RGBA", draw_order=5.0)
+def map_classes(grid):
+    """Class id of each cell (rows = y upwards): 0 floor, 1 wall (solid), 2 exit (:data:`MAP_CLASSES`).
+
+    >>> import numpy as np
+    >>> from crowdfv.grid import Grid
+    >>> g = Grid(x0=0.0, y0=0.0, h=1.0, nx=3, ny=1, floor=np.array([[True, False, False]]),
+    ...          exit=np.array([[False, False, True]]))
+    >>> map_classes(g).tolist()
+    [[0, 1, 2]]
+    """
+    cls = np.zeros(grid.shape, dtype=np.uint8)
+    cls[grid.solid] = 1
+    cls[grid.exit] = 2
+    return cls
+
+
+def _log_map(rec, path, grid):
+    """The static map at ``path``: its transform, annotation context and segmentation image."""
+    rec.log(path, _grid_transform(grid), static=True)
+    rec.log(path, rr.AnnotationContext([rr.AnnotationInfo(id=i, label=label, color=colour)
+                                        for i, label, colour in MAP_CLASSES]), static=True)
+    rec.log(path, rr.SegmentationImage(_flip(map_classes(grid)), opacity=1.0, draw_order=DRAW_ORDER["map"]),
+            static=True)
 
 
 def _density_image(rho, rho_max, dtype=DENSITY_DTYPE):
     levels = np.iinfo(dtype).max
     return rr.DepthImage(_flip(quantise(rho, rho_max, dtype)), meter=levels / rho_max, colormap="viridis",
-                         depth_range=(0.0, float(levels)), draw_order=0.0)
+                         depth_range=(0.0, float(levels)), draw_order=DRAW_ORDER["density"])
 
 
 class _Cadence:
@@ -227,9 +267,9 @@ class FVRecorder:
         self.frame_times = []
         self._cadence = _Cadence(self.every, sim.scene.run.t_end)
         self._lcp = sim.counters["lcp_iterations"]
-        for name in ("density", "pressure", "map"):
+        for name in ("density", "pressure"):
             rec.log(f"{p}/{name}", _grid_transform(g), static=True)
-        rec.log(f"{p}/map", _map_image(g), static=True)
+        _log_map(rec, f"{p}/map", g)
         for name in FV_SERIES:
             rec.log(f"{p}/series/{name}", rr.SeriesLines(names=f"continuum {name.replace('_', ' ')}",
                                                           colors=[FV_COLOUR], widths=[2.0]), static=True)
@@ -252,12 +292,14 @@ class FVRecorder:
         levels = np.iinfo(PRESSURE_DTYPE).max
         scale = pmax if pmax > 0 else 1.0
         rec.log(f"{p}/pressure", rr.DepthImage(_flip(quantise(pressure, scale, PRESSURE_DTYPE)), meter=levels / scale,
-                                                colormap="inferno", depth_range=(0.0, float(levels)), draw_order=0.0))
+                                                colormap="inferno", depth_range=(0.0, float(levels)),
+                                                draw_order=DRAW_ORDER["pressure"]))
         fr = sim.fronts()
         for kind, colour in (("packed", PACKED_COLOUR), ("edge", EDGE_COLOUR)):
             strips = [view_xy(c) for c in getattr(fr, kind)]
             rec.log(f"{p}/fronts/{kind}", rr.LineStrips2D(strips, colors=[colour] * len(strips),
-                                                           radii=[-1.5] * len(strips), draw_order=20.0))
+                                                           radii=[-1.5] * len(strips),
+                                                           draw_order=DRAW_ORDER["fronts"]))
 
     def finish(self, sim, summary):
         pass
@@ -295,8 +337,7 @@ class CARecorder:
         self._cadence = _Cadence(self.every, sim.scene.run.t_end)
         self._prev = None
         rec.log(f"{p}/density", _grid_transform(self.grid), static=True)
-        rec.log(f"{p}/map", _grid_transform(sim.grid), static=True)
-        rec.log(f"{p}/map", _map_image(sim.grid), static=True)
+        _log_map(rec, f"{p}/map", sim.grid)
         for name in CA_SERIES:
             rec.log(f"{p}/series/{name}", rr.SeriesLines(names=f"automaton {name.replace('_', ' ')}",
                                                           colors=[CA_COLOUR], widths=[2.0]), static=True)
@@ -322,7 +363,7 @@ class CARecorder:
         rec.log(f"{p}/density", _density_image(rho, self.rho_max))
         xy = sim.positions()
         rec.log(f"{p}/persons", rr.Points2D(view_xy(xy), radii=0.35 * sim.grid.h, colors=[PERSON_COLOUR],
-                                            draw_order=30.0))
+                                            draw_order=DRAW_ORDER["persons"]))
 
     def finish(self, sim, summary):
         pass
@@ -363,7 +404,7 @@ def blueprint(*, fv=True, ca=True, scene=None):
     if ca:
         top.append(rrb.Spatial2DView(name="Automaton: persons, density (persons/m²)", origin="/ca",
                                      contents=["+ /ca/density", "+ /ca/map", "+ /ca/persons"], **bounds))
-    names = list(FV_SERIES if fv else CA_SERIES)
+    names = [n for n in PLOT_ORDER if n in (FV_SERIES if fv else CA_SERIES)]
     plots = []
     for name in names:
         contents = []
@@ -373,8 +414,11 @@ def blueprint(*, fv=True, ca=True, scene=None):
             contents.append(f"+ /ca/series/{name}")
             if name == "evacuated":
                 contents.append("+ /ca/ensemble/**")
-        plots.append(rrb.TimeSeriesView(name=_SERIES_TITLES[name], origin="/", contents=contents))
+        plots.append(rrb.TimeSeriesView(name=_SERIES_TITLES[name], origin="/", contents=contents,
+                                        plot_legend=rrb.PlotLegend(corner=getattr(rrb.Corner2D,
+                                                                                  _LEGEND_CORNER[name]))))
     layout = rrb.Vertical(rrb.Horizontal(*top) if len(top) > 1 else top[0], rrb.Tabs(*plots, active_tab=0),
                           row_shares=[3, 2])
-    return rrb.Blueprint(layout, rrb.TimePanel(timeline=TIMELINE), rrb.BlueprintPanel(state="collapsed"),
-                         rrb.SelectionPanel(state="collapsed"))
+    # the time panel collapsed to its cursor bar: the views get the height
+    return rrb.Blueprint(layout, rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+                         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
