@@ -242,3 +242,90 @@ def test_summary_of_recorded_run_is_unchanged(tmp_path):
     assert (a / "timeseries.csv").read_text() == (b / "timeseries.csv").read_text()
     sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
     assert sa["evacuated"] == sb["evacuated"] and sa["steps"] == sb["steps"]
+
+
+def _component(rows, entity, name):
+    vals = [r[name] for _, r in rows.get(entity, []) if r.get(name) is not None]
+    assert vals, (entity, name)
+    return vals[-1]
+
+
+def test_compare_recording_layers_walls_over_the_density(compared):
+    """Walls and exits: an opaque segmentation image above the density, below fronts and persons."""
+    from baselines.ca import ca_lattice
+    from crowdfv.grid import build_grid
+    from crowdfv.recording import DRAW_ORDER, MAP_CLASSES, map_classes
+    from crowdfv.scene import load_scene
+
+    out, rrd, (rows, _, _) = compared
+    scene = load_scene(ROOM, overrides=["domain.cell=0.25", "run.t_end=6"])
+    grids = {"/fv/map": build_grid(scene), "/ca/map": ca_lattice(scene)[0]}
+    for entity, grid in grids.items():
+        assert not any("Image:buffer" in r for _, r in rows[entity])          # no RGBA image to blend
+        assert _component(rows, entity, "SegmentationImage:opacity") == [1.0]
+        assert _component(rows, entity, "SegmentationImage:draw_order") == [DRAW_ORDER["map"]]
+        cls = decode_image(_component(rows, entity, "SegmentationImage:buffer"),
+                           _component(rows, entity, "SegmentationImage:format"))
+        np.testing.assert_array_equal(cls, map_classes(grid))
+        assert {1, 2} <= set(np.unique(cls).tolist())                           # walls and a door
+        ctx = _component(rows, entity, "AnnotationContext:context")[0]
+        got = {c["class_id"]: (c["class_description"]["info"]["label"], c["class_description"]["info"]["color"])
+               for c in ctx}
+        want = {i: (label, int.from_bytes(bytes(rgba), "big")) for i, label, rgba in MAP_CLASSES}
+        assert got == want and want[0][1] & 0xFF == 0                           # the floor is transparent
+    order = {
+        "density": _component(rows, "/fv/density", "DepthImage:draw_order")[0],
+        "pressure": _component(rows, "/fv/pressure", "DepthImage:draw_order")[0],
+        "ca_density": _component(rows, "/ca/density", "DepthImage:draw_order")[0],
+        "fronts": _component(rows, "/fv/fronts/packed", "LineStrips2D:draw_order")[0],
+        "persons": _component(rows, "/ca/persons", "Points2D:draw_order")[0],
+    }
+    assert max(order["density"], order["pressure"], order["ca_density"]) < DRAW_ORDER["map"] < order["fronts"] \
+        < order["persons"]
+
+
+def test_compare_recording_same_instants_and_same_crowd(compared):
+    """Both panels show the same instant at every frame, and both models start with the same persons."""
+    from baselines.ca import crowd_size
+
+    out, rrd, (rows, _, _) = compared
+    fv = read_timeseries(out / "fv" / "timeseries.csv")
+    ca = read_timeseries(out / "ca" / "timeseries.csv")
+    np.testing.assert_array_equal(ca["t"], fv["t"])                              # the same output times
+    t_fv, _ = temporal(rows, "/fv/density", "DepthImage:buffer")
+    t_ca, pos = temporal(rows, "/ca/persons", "Points2D:positions")
+    t_cad, _ = temporal(rows, "/ca/density", "DepthImage:buffer")
+    np.testing.assert_allclose(t_ca, t_fv, atol=1e-9)
+    np.testing.assert_allclose(t_cad, t_fv, atol=1e-9)
+    np.testing.assert_allclose(t_fv, fv["t"], atol=1e-9)
+
+    s_fv = json.loads((out / "fv" / "summary.json").read_text())
+    s_ca = json.loads((out / "ca" / "summary.json").read_text())
+    cmp = json.loads((out / "comparison.json").read_text())
+    m0 = s_fv["initial_mass"]
+    n = crowd_size(m0)
+    assert abs(n - m0) <= 0.5 and n > 0
+    assert s_ca["initial_persons"] == n and s_ca["continuum_persons"] == pytest.approx(m0, rel=1e-12)
+    assert cmp["initial"]["fv_mass"] == pytest.approx(m0) and cmp["initial"]["ca_persons"] == n
+    assert len(pos[0]) == n                                                      # persons drawn at t = 0
+    _, inside = temporal(rows, "/ca/series/inside", "Scalars:scalars")
+    assert inside[0] == [n]
+
+
+def test_blueprint_opens_on_evacuated_with_a_free_legend_corner(compared):
+    out, rrd, (rows, _, blueprint) = compared
+    views = {path.rsplit("/", 1)[-1]: cols["ViewBlueprint:display_name"][0][0] for path, cols in blueprint
+             if "ViewBlueprint:display_name" in cols}
+    tabs = [cols for _, cols in blueprint if cols.get("ContainerBlueprint:active_tab")]
+    plots = [c for c in tabs if any(views.get(v.split("/")[-1]) == "Evacuated (persons)"
+                                    for v in c["ContainerBlueprint:contents"][0])]
+    assert len(plots) == 1
+    contents = plots[0]["ContainerBlueprint:contents"][0]
+    active = plots[0]["ContainerBlueprint:active_tab"][0][0]
+    assert views[active.split("/")[-1]] == "Evacuated (persons)" == views[contents[0].split("/")[-1]]
+    corners = {views[path.split("/")[2]]: cols["PlotLegend:corner"][0][0] for path, cols in blueprint
+               if "PlotLegend:corner" in cols}
+    import rerun.blueprint as rrb
+
+    assert corners["Evacuated (persons)"] == rrb.Corner2D.RightBottom.value    # the curves rise from bottom left
+    assert corners["Inside (persons)"] == rrb.Corner2D.RightTop.value          # they fall to bottom right
