@@ -12,7 +12,7 @@ True
 
 Command line (the README's picture)::
 
-    python -m crowdfv.screenshot FILE.rrd OUT.png --time 4 --width 1600 --height 1000 --scale 0.6
+    python -m crowdfv.screenshot FILE.rrd OUT.png --time 4 --width 1600 --height 1000 --scale 0.75
 """
 
 from __future__ import annotations
@@ -163,6 +163,9 @@ def main(argv=None):
     ap.add_argument("--width", type=int, default=1600)
     ap.add_argument("--height", type=int, default=1000)
     ap.add_argument("--scale", type=float, default=1.0, help="downscale the PNG by this factor (e.g. 0.6)")
+    ap.add_argument("--view", default=None, help="only this view (its name in the blueprint)")
+    ap.add_argument("--wait", type=float, default=6.0,
+                    help="seconds to wait after loading, so the viewer's start-up notices fade (default 6)")
     args = ap.parse_args(argv)
     reason = viewer_unavailable()
     if reason is not None:
@@ -173,7 +176,16 @@ def main(argv=None):
         return 2
     with headless_viewer(width=args.width, height=args.height) as v:
         v.open(args.rrd)
-        png = v.screenshot(t=args.time)
+        view = None
+        if args.view is not None:
+            views = v.views()
+            if args.view not in views:
+                print(f"error: --view {args.view!r}: not a view of {args.rrd} ({', '.join(sorted(views))})",
+                      file=sys.stderr)
+                return 2
+            view = views[args.view]
+        time.sleep(max(0.0, args.wait))
+        png = v.screenshot(t=args.time, view=view)
     if args.scale != 1.0:
         import io
 

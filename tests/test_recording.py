@@ -288,15 +288,20 @@ def test_compare_recording_same_instants_and_same_crowd(compared):
     """Both panels show the same instant at every frame, and both models start with the same persons."""
     from baselines.ca import crowd_size
 
+    from baselines.ca import output_times
+    from crowdfv.scene import load_scene
+
     out, rrd, (rows, _, _) = compared
+    times = output_times(load_scene(ROOM, overrides=["domain.cell=0.25", "run.t_end=6"]).run)
     fv = read_timeseries(out / "fv" / "timeseries.csv")
     ca = read_timeseries(out / "ca" / "timeseries.csv")
-    np.testing.assert_array_equal(ca["t"], fv["t"])                              # the same output times
+    np.testing.assert_array_equal(ca["t"], times)                                # the continuum's output times
+    np.testing.assert_array_equal(fv["t"], times[:len(fv["t"])])                 # (it may stop once all are out)
     t_fv, _ = temporal(rows, "/fv/density", "DepthImage:buffer")
     t_ca, pos = temporal(rows, "/ca/persons", "Points2D:positions")
     t_cad, _ = temporal(rows, "/ca/density", "DepthImage:buffer")
-    np.testing.assert_allclose(t_ca, t_fv, atol=1e-9)
-    np.testing.assert_allclose(t_cad, t_fv, atol=1e-9)
+    np.testing.assert_allclose(t_ca, times, atol=1e-9)
+    np.testing.assert_allclose(t_cad, times, atol=1e-9)
     np.testing.assert_allclose(t_fv, fv["t"], atol=1e-9)
 
     s_fv = json.loads((out / "fv" / "summary.json").read_text())
