@@ -121,6 +121,7 @@ __all__ = [
     "initial_probability",
     "continuum_persons",
     "crowd_size",
+    "inclusion_probabilities",
     "place_crowd",
     "output_times",
     "TIMESERIES_COLUMNS",
