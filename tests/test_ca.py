@@ -436,7 +436,8 @@ def test_run_ca_outputs(tmp_path):
     assert isinstance(summary["version"], str) and summary["version"]
     assert summary["seed"] == 11 and summary["parameters"]["ca"]["seed"] == 11
     assert summary["parameters"]["run"]["t_end"] == 7.0
-    assert summary["initial_persons"] == res.n0
+    assert summary["initial_persons"] == res.n0 == crowd_size(summary["continuum_persons"])
+    assert summary["continuum_persons"] == pytest.approx(1.4 * 9.6 * 10.0, rel=1e-9)   # density x floor area
     assert summary["steps"] == res.steps == math.floor(7.0 / dt + 1e-9)   # the last step at or before t_end
     assert summary["t"] == 7.0
     assert summary["wall_seconds"] > 0
