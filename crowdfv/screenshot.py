@@ -71,8 +71,6 @@ class Viewer:
 
     def open(self, rrd, *, timeout=60.0):
         """Open ``rrd`` and wait until its timelines have arrived; returns the viewer's state."""
-        from rerun.experimental import ViewerClient  # noqa: F401  (the client's module)
-
         self.client.open(str(rrd))
         t0 = time.monotonic()
         while True:
