@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numba
 
-__all__ = ["cache_dir", "njit", "CACHE_ENV"]
+__all__ = ["cache_dir", "njit", "announce_compilation", "CACHE_ENV"]
 
 _log = logging.getLogger(__name__)
 
@@ -102,3 +102,28 @@ def njit(*args, **options):
             return numba.njit(*args, **options)(func)
 
     return decorate
+
+
+@contextlib.contextmanager
+def announce_compilation(say):
+    """Within the block, call ``say(message)`` once, when the first of this package's kernels compiles.
+
+    A kernel compiles when its cache (:func:`cache_dir`) has no entry for it yet: on the first run of
+    an installation, or after ``crowdfv cache --clear``. Loading from the cache says nothing.
+    """
+    from numba.core import event
+
+    class Once(event.Listener):
+        said = False
+
+        def on_start(self, ev):
+            func = getattr(ev.data.get("dispatcher"), "py_func", None)
+            if not self.said and getattr(func, "__module__", "").startswith("crowdfv."):
+                self.said = True
+                say(f"compiling crowdfv's kernels (once per installation; cached in {cache_dir()}) ...")
+
+        def on_end(self, ev):
+            pass
+
+    with event.install_listener("numba:compile", Once()):
+        yield

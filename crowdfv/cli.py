@@ -12,6 +12,8 @@ import argparse
 import importlib
 import sys
 
+from ._jit import announce_compilation
+
 __all__ = ["main", "build_parser", "UsageError", "COMMANDS"]
 
 #: subcommand modules, in the order ``crowdfv --help`` lists them
@@ -62,6 +64,11 @@ def build_parser():
     return p
 
 
+def _say_on_a_terminal(message):
+    if sys.stderr.isatty():
+        print(message, file=sys.stderr, flush=True)
+
+
 def main(argv=None) -> int:
     """Entry point of the ``crowdfv`` command; returns the exit status."""
     from .scene import SceneError
@@ -76,7 +83,8 @@ def main(argv=None) -> int:
             return 0
         if args.command is None:
             raise UsageError(f"crowdfv: a command is required ({', '.join(COMMANDS)}); see crowdfv --help")
-        return _module(args.command).main(args)
+        with announce_compilation(_say_on_a_terminal):
+            return _module(args.command).main(args)
     except (UsageError, SceneError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -120,3 +120,45 @@ def test_the_readme_commands_in_order_in_one_fresh_venv(tmp_path):
     sh(venv / "bin" / "crowdfv", *scene, "--out", tmp_path / "b", cwd=elsewhere)
     sh(venv / "bin" / "crowdfv", "validate", "kretz", "--quick", "--out", tmp_path / "k", cwd=elsewhere)
     sh(py, ROOT / "examples" / "own_the_loop.py", "--cell", "0.5", "--t-end", "2", cwd=elsewhere)
+
+
+def test_the_first_compilation_of_a_kernel_is_announced_once():
+    import numba
+
+    from crowdfv._jit import announce_compilation
+
+    def ours(x):
+        return x + 1
+
+    def theirs(x):
+        return x + 2
+
+    ours.__module__ = "crowdfv.somewhere"
+    said = []
+    with announce_compilation(said.append):
+        numba.njit(theirs)(1)           # not one of ours: nothing said
+        assert said == []
+        a, b = numba.njit(ours), numba.njit(lambda x: x)
+        a(1)
+        a(1.5)                          # a second specialisation compiles too: still one message
+        b(1)
+    assert len(said) == 1 and "compiling crowdfv's kernels" in said[0] and "cached in" in said[0]
+    numba.njit(ours)(2)                 # outside the block: nothing
+    assert len(said) == 1
+
+
+@pytest.mark.slow
+def test_warm_fills_the_cache_and_a_warm_run_compiles_nothing(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env.update(CROWDFV_CACHE_DIR=str(tmp_path), OPENBLAS_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-m", "crowdfv", "cache", "--warm"], capture_output=True, text=True, env=env,
+                       timeout=900)
+    assert r.returncode == 0 and "compiled and cached" in r.stdout, r.stderr
+    names = {p.name.split("-")[0] for p in tmp_path.rglob("*.nbi")}
+    assert {"_multigrid.pcg", "_kernels.principal_csr", "_transport_kernels.hancock_mc"} <= names
+    code = ("import crowdfv.commands.cache as c, numba.core.event as e\n"
+            "rec = e.RecordingListener()\n"
+            "with e.install_listener('numba:compile', rec):\n    c.warm()\n"
+            "print(len(rec.buffer))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=900)
+    assert r.returncode == 0 and r.stdout.strip() == "0", r.stderr
