@@ -1,7 +1,7 @@
 """Static figures of an output folder (``crowdfv plot DIR``), PNG via matplotlib's Agg canvas.
 
-Works on the folder of ``crowdfv run`` (continuum: ``fields.npz``,
-``fronts.npz``, ``timeseries.csv``; automaton: ``timeseries.csv`` or
+Works on the folder of ``crowdfv run`` (continuum: ``fields.nc``,
+``fronts.nc``, ``timeseries.csv``; automaton: ``timeseries.csv`` or
 ``ensemble.csv``, ``agents.npz``) and on the folder of ``crowdfv compare``
 (``fv/``, ``ca/``, ``comparison.csv``). Writes
 
@@ -70,7 +70,7 @@ def folder_kind(folder):
             model = json.loads((d / "summary.json").read_text(encoding="utf-8")).get("model")
         except (OSError, ValueError):
             model = None
-        if model == "ca" or ((d / "agents.npz").is_file() and not (d / "fields.npz").is_file()):
+        if model == "ca" or ((d / "agents.npz").is_file() and not (d / "fields.nc").is_file()):
             return "ca"
         return "fv"
     return None
@@ -91,10 +91,12 @@ def _summary(d):
 
 
 def _load_fv(d):
-    from .output import read_timeseries
+    from .output import read_fields, read_fronts, read_timeseries
 
-    return _FV(ts=read_timeseries(d / "timeseries.csv"), summary=_summary(d), fields=_load_npz(d / "fields.npz"),
-               fronts=_load_npz(d / "fronts.npz"))
+    fields, fronts = d / "fields.nc", d / "fronts.nc"
+    return _FV(ts=read_timeseries(d / "timeseries.csv"), summary=_summary(d),
+               fields=read_fields(fields) if fields.is_file() else None,
+               fronts=read_fronts(fronts) if fronts.is_file() else None)
 
 
 def _load_ca(d):

@@ -68,6 +68,8 @@ PRESETS = {
     "balanced": {"scheme": "muscl", "limiter": "mc", "cfl": 1.0, "refine": 1},
     "accurate": {"scheme": "muscl", "limiter": "mc", "cfl": 1.0, "refine": 2},
 }
+#: Storage types of the streamed fields (``[output] fields_dtype``).
+FIELD_DTYPES = ("float64", "float32")
 #: Neighbourhoods of the cellular automaton (``[ca] neighbourhood``).
 NEIGHBOURHOODS = ("von_neumann", "moore")
 
@@ -159,8 +161,14 @@ class RunParams:
 
 @dataclass(frozen=True)
 class OutputParams:
+    #: stream rho and p at every output time to ``fields.nc`` (netCDF-4)
     fields: bool = True
+    #: track the fronts and stream them to ``fronts.nc``
     fronts: bool = True
+    #: storage of the fields: "float64" or "float32" (half the size)
+    fields_dtype: str = "float64"
+    #: zlib-compress the fields (smaller files, costlier outputs)
+    fields_compression: bool = False
 
 
 @dataclass(frozen=True)
@@ -274,7 +282,8 @@ _SECTIONS: dict[str, dict[str, str | tuple[str, tuple]]] = {
         "max_dt_halvings": "int",
         "refine": "posint",
     },
-    "output": {"fields": "bool", "fronts": "bool"},
+    "output": {"fields": "bool", "fronts": "bool", "fields_dtype": ("choice", FIELD_DTYPES),
+               "fields_compression": "bool"},
     "fronts": {"smoothing": "nonneg", "edge_fraction": "fraction"},
     "ca": {
         "cell": "pos",

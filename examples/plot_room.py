@@ -2,7 +2,7 @@
 
     python examples/plot_room.py RESULTS_DIR [--out FIGURE.png] [--times 2 4 6 8]
 
-RESULTS_DIR is the ``--out`` folder of ``crowdfv run`` (it reads fields.npz and fronts.npz).
+RESULTS_DIR is the ``--out`` folder of ``crowdfv run`` (it reads fields.nc and fronts.nc).
 """
 
 import argparse
@@ -14,14 +14,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from crowdfv.output import read_fields, read_fronts  # noqa: E402
+
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("results", type=Path)
 parser.add_argument("--out", type=Path, default=None, help="figure file (default RESULTS/snapshots.png)")
 parser.add_argument("--times", type=float, nargs="+", default=[2.0, 4.0, 6.0, 8.0])
 args = parser.parse_args()
 
-f = np.load(args.results / "fields.npz")
-fr = np.load(args.results / "fronts.npz")
+f = read_fields(args.results / "fields.nc")
+fr = read_fronts(args.results / "fronts.nc")
 h = float(f["h"])
 x, y = f["x"], f["y"]
 extent = [x.min() - h / 2, x.max() + h / 2, y.min() - h / 2, y.max() + h / 2]

@@ -11,6 +11,7 @@ import pytest
 
 from crowdfv.cli import main
 from crowdfv.output import read_timeseries
+from crowdfv.output import read_fields, read_fronts
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -45,15 +46,15 @@ def test_run_writes_the_documented_outputs(tmp_path):
     assert set(s["evacuation_times"]) == {"50%", "90%", "99%", "100%"}
     assert s["components"]["lcp"] is True and s["components"]["exit_accounting"] is True
 
-    f = np.load(out / "fields.npz")
+    f = read_fields(out / "fields.nc")
     for key in ("x", "y", "floor", "wall", "exit", "D", "t", "rho", "p"):
-        assert key in f.files
+        assert key in f
     assert f["rho"].shape == (13, *f["x"].shape)
     assert str(f["version"]) == s["version"]
     np.testing.assert_allclose(f["rho"].sum(axis=(1, 2)) * 0.04, ts["inside"], rtol=1e-12)
     assert (f["p"] >= 0).all() and f["p"].max() > 0
 
-    fr = np.load(out / "fronts.npz")
+    fr = read_fronts(out / "fronts.nc")
     assert fr["packed_total_length"].max() > 0
     assert len(fr["packed_start"]) == len(fr["packed_length"]) + 1
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import crowdfv
-from crowdfv.output import (EXACT, REPORT, TABLE, TIMESERIES_COLUMNS, CSVStyle, FieldsNPZ, FrontsNPZ, SummaryJSON,
+from crowdfv.output import (EXACT, REPORT, TABLE, TIMESERIES_COLUMNS, CSVStyle, FieldsNetCDF, FrontsNetCDF, SummaryJSON,
                             TimeseriesCSV, atomic_path, format_value, read_timeseries, standard_handlers, write_json,
-                            write_npz, write_table)
+                            read_fields, read_fronts, write_npz, write_table)
 from crowdfv.scene import parse_scene
 
 
@@ -84,7 +84,7 @@ def test_write_npz(tmp_path):
 
 def test_standard_handlers_follow_the_output_table(tmp_path):
     kinds = lambda hs: [type(h) for h in hs]  # noqa: E731
-    assert kinds(standard_handlers(tmp_path, _scene())) == [TimeseriesCSV, FieldsNPZ, FrontsNPZ, SummaryJSON]
+    assert kinds(standard_handlers(tmp_path, _scene())) == [TimeseriesCSV, FieldsNetCDF, FrontsNetCDF, SummaryJSON]
     assert kinds(standard_handlers(tmp_path, _scene(fields=False, fronts=False))) == [TimeseriesCSV, SummaryJSON]
 
 
@@ -99,19 +99,17 @@ def test_the_handlers_write_what_the_run_returns(tmp_path):
         np.testing.assert_array_equal(ts[col], res.timeseries[col])  # bit for bit
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["version"] == crowdfv.__version__ and summary["parameters"] == scene.to_dict()
-    for name in ("fields.npz", "fronts.npz"):
-        with np.load(tmp_path / name) as z:
-            assert str(z["version"]) == crowdfv.__version__
-            assert json.loads(str(z["params_json"])) == scene.to_dict()
-            np.testing.assert_array_equal(z["t"], res.timeseries["t"])
-    with np.load(tmp_path / "fields.npz") as z:
-        assert z["rho"].shape == (len(res.timeseries["t"]), *res.simulation.grid.shape)
-        np.testing.assert_array_equal(z["rho"][-1], res.simulation.rho)
-    with np.load(tmp_path / "fronts.npz") as z:
-        for kind in ("packed", "edge"):
-            start = z[f"{kind}_start"]
-            assert start[0] == 0 and start[-1] == len(z[f"{kind}_xy"]) and np.all(np.diff(start) > 0)
-            assert len(z[f"{kind}_total_length"]) == len(z["t"])
+    fields, fronts = read_fields(tmp_path / "fields.nc"), read_fronts(tmp_path / "fronts.nc")
+    for z in (fields, fronts):
+        assert str(z["version"]) == crowdfv.__version__
+        assert json.loads(str(z["params_json"])) == scene.to_dict()
+        np.testing.assert_array_equal(z["t"], res.timeseries["t"])
+    assert fields["rho"].shape == (len(res.timeseries["t"]), *res.simulation.grid.shape)
+    np.testing.assert_array_equal(fields["rho"][-1], res.simulation.rho)
+    for kind in ("packed", "edge"):
+        start = fronts[f"{kind}_start"]
+        assert start[0] == 0 and start[-1] == len(fronts[f"{kind}_xy"]) and np.all(np.diff(start) > 0)
+        assert len(fronts[f"{kind}_total_length"]) == len(fronts["t"])
 
 
 def test_timeseries_restore_keeps_the_rows_of_the_state(tmp_path):

@@ -10,6 +10,7 @@ import pytest
 
 from crowdfv.cli import main
 from crowdfv.output import read_timeseries
+from crowdfv.output import read_fields, read_fronts
 
 ROOT = Path(__file__).resolve().parent.parent
 ROOM = ROOT / "examples" / "room.toml"
@@ -104,7 +105,7 @@ def test_compare_recording_frames_match_the_runs(compared):
     from crowdfv.scene import load_scene
 
     out, rrd, (rows, _, _) = compared
-    f = np.load(out / "fv" / "fields.npz")
+    f = read_fields(out / "fv" / "fields.nc")
     rho_max = float(f["rho_max"])
     assert rho_max == pytest.approx(1 / 0.4**2)                  # the automaton's one person per cell
     t, bufs = temporal(rows, "/fv/density", "DepthImage:buffer")

@@ -9,6 +9,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from crowdfv.output import read_fields, read_fronts
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,11 +42,11 @@ def _wait_for(path, proc, timeout=120):
 
 def _same_outputs(a, b):
     assert (a / "timeseries.csv").read_bytes() == (b / "timeseries.csv").read_bytes()
-    fa, fb = np.load(a / "fields.npz"), np.load(b / "fields.npz")
+    fa, fb = read_fields(a / "fields.nc"), read_fields(b / "fields.nc")
     np.testing.assert_array_equal(fa["rho"], fb["rho"])
     np.testing.assert_array_equal(fa["p"], fb["p"])
     np.testing.assert_array_equal(fa["t"], fb["t"])
-    ra, rb = np.load(a / "fronts.npz"), np.load(b / "fronts.npz")
+    ra, rb = read_fronts(a / "fronts.nc"), read_fronts(b / "fronts.nc")
     np.testing.assert_array_equal(ra["packed_xy"], rb["packed_xy"])
 
 
@@ -82,7 +84,7 @@ def test_ctrl_c_stops_cleanly_keeps_outputs_and_says_how_to_resume(tmp_path, ref
     assert err.count("\n") == 1 and "interrupted at t = " in err and "--resume" in err
     s = json.loads((out / "summary.json").read_text())
     assert s["interrupted"] is True
-    f = np.load(out / "fields.npz")
+    f = read_fields(out / "fields.nc")
     assert len(f["t"]) >= 1  # the outputs it had are written
     cmd = err.split("resume with: ")[1].strip().split()
     assert cmd[0] == "crowdfv" and cmd[-1] == "--resume"
@@ -143,8 +145,12 @@ def test_resuming_from_any_step_reproduces_the_run_exactly(tmp_path):
     for k in range(0, len(keep.payloads), 5):
         out = tmp_path / f"r{k}"
         out.mkdir()
-        (out / "timeseries.csv").write_bytes((tmp_path / "ref" / "timeseries.csv").read_bytes())
+        for name in ("timeseries.csv", "fields.nc", "fronts.nc"):  # what a killed run leaves, and more
+            (out / name).write_bytes((tmp_path / "ref" / name).read_bytes())
         res = Simulation(scene).run(standard_handlers(out, scene), resume=keep.payloads[k])
         for col, values in ref.timeseries.items():
             np.testing.assert_array_equal(res.timeseries[col], values, err_msg=f"{col} after resuming at step {k}")
         assert (out / "timeseries.csv").read_bytes() == (tmp_path / "ref" / "timeseries.csv").read_bytes()
+        got, want = read_fields(out / "fields.nc"), read_fields(tmp_path / "ref" / "fields.nc")
+        for key in ("t", "rho", "p"):
+            np.testing.assert_array_equal(got[key], want[key], err_msg=f"fields.nc {key} after resuming at step {k}")

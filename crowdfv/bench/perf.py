@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 
+from pathlib import Path
+
 import numpy as np
 
 from ..simulation import Simulation, single_threaded_blas
@@ -38,7 +40,9 @@ def perf_one(n, *, coarse=None, packed_fraction=0.12, steps=5, scheme="upwind"):
     """One row of ``crowdfv bench perf``: the hall at ``n x n`` cells (see :func:`bench_perf`)."""
     import resource
 
-    from ..output import FieldsNPZ
+    import tempfile
+
+    from ..output import FieldsNetCDF
 
     coarse = coarse or min(n, 250)
     with single_threaded_blas():
@@ -79,8 +83,11 @@ def perf_one(n, *, coarse=None, packed_fraction=0.12, steps=5, scheme="upwind"):
                 f(sim.rho, sim.ux, sim.uy, sim.dt_stable, sim.grid.h, open_x=sim.open_x, open_y=sim.open_y)
                 ts.append(time.perf_counter() - t0)
         fronts = _median_ms(sim.fronts, 2)
-        fields = FieldsNPZ("unused.npz")
-        output = _median_ms(lambda: (fields.output(sim, sim.row()), None), 2)
+        with tempfile.TemporaryDirectory() as tmp:  # one output of the streamed fields (float64, fields.nc)
+            fields = FieldsNetCDF(Path(tmp) / "fields.nc")
+            fields.start(sim)
+            output = _median_ms(lambda: (fields.output(sim, sim.row()), None), 3)
+            fields.finish(sim, {})
     med = {k: 1e3 * float(np.median(v)) for k, v in rows.items() if k in ("transport", "projection", "step")}
     return {
         "n": n, "cells": n * n, "scheme": scheme,

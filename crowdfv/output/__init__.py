@@ -3,14 +3,15 @@
 :mod:`~crowdfv.output.files` writes every file of the package atomically
 (temporary file, then rename) with one CSV value formatter
 (:func:`format_value`); :mod:`~crowdfv.output.handlers` holds the objects a
-run calls at every output time (``timeseries.csv``, ``fields.npz``,
-``fronts.npz``, ``summary.json``).
+run calls at every output time (``timeseries.csv``, ``summary.json``), and
+:mod:`~crowdfv.output.netcdf` the streamed ``fields.nc`` and ``fronts.nc``.
 """
 
 from .files import (EXACT, REPORT, TABLE, CSVStyle, atomic_open, atomic_path, atomic_write, format_value,
                     json_default, read_timeseries, write_json, write_npz, write_table)
-from .handlers import TIMESERIES_COLUMNS, FieldsNPZ, FrontsNPZ, SummaryJSON, TimeseriesCSV, standard_handlers
+from .handlers import TIMESERIES_COLUMNS, SummaryJSON, TimeseriesCSV, standard_handlers
+from .netcdf import FieldsNetCDF, FrontsNetCDF, read_fields, read_fronts
 
-__all__ = ["TimeseriesCSV", "FieldsNPZ", "FrontsNPZ", "SummaryJSON", "standard_handlers", "TIMESERIES_COLUMNS",
+__all__ = ["TimeseriesCSV", "FieldsNetCDF", "FrontsNetCDF", "read_fields", "read_fronts", "SummaryJSON", "standard_handlers", "TIMESERIES_COLUMNS",
            "atomic_write", "atomic_path", "atomic_open", "json_default", "read_timeseries", "CSVStyle", "EXACT",
            "TABLE", "REPORT", "format_value", "write_table", "write_json", "write_npz"]

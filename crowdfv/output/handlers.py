@@ -8,10 +8,11 @@ A handler has three methods::
 
 The standard set (:func:`standard_handlers`) writes ``timeseries.csv``
 (appended row by row and flushed, so a killed run keeps every completed
-row), ``fields.npz``, ``fronts.npz`` and ``summary.json`` (written
-atomically: a temporary file, then a rename). Each ``.npz`` carries the
-resolved parameters and the package version (``params_json``,
-``version``); the CSV's parameters are in the ``summary.json`` beside it.
+row), ``fields.nc`` and ``fronts.nc`` (netCDF-4, appended and synced at
+every output: :mod:`crowdfv.output.netcdf`) and ``summary.json`` (written
+atomically: a temporary file, then a rename). The netCDF files carry the
+resolved parameters and the package version as attributes; the CSV's
+parameters are in the ``summary.json`` beside it.
 """
 
 from __future__ import annotations
@@ -23,10 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..fronts import contour_area, contour_length
-from .files import EXACT, format_value, write_json, write_npz
+from .files import EXACT, format_value, write_json
+from .netcdf import FieldsNetCDF, FrontsNetCDF
 
-__all__ = ["TIMESERIES_COLUMNS", "TimeseriesCSV", "FieldsNPZ", "FrontsNPZ", "SummaryJSON", "standard_handlers"]
+__all__ = ["TIMESERIES_COLUMNS", "TimeseriesCSV", "SummaryJSON", "standard_handlers"]
 
 #: columns of ``timeseries.csv`` (the first five are the contract)
 TIMESERIES_COLUMNS = (
@@ -84,91 +85,6 @@ class TimeseriesCSV:
             self._fh = None
 
 
-class FieldsNPZ:
-    """``fields.npz``: cell centres, masks, D, and rho and p at every output time."""
-
-    def __init__(self, path, *, dtype=np.float64):
-        self.path = Path(path)
-        self.dtype = dtype
-        self.t, self.rho, self.p = [], [], []
-
-    def start(self, sim):
-        self.t, self.rho, self.p = [], [], []
-
-    def output(self, sim, row):
-        self.t.append(sim.t)
-        self.rho.append(sim.rho.astype(self.dtype, copy=True))
-        self.p.append(sim.p.astype(self.dtype, copy=True))
-
-    def state(self):
-        return {"t": list(self.t), "rho": list(self.rho), "p": list(self.p)}
-
-    def restore(self, sim, state):
-        self.t, self.rho, self.p = list(state["t"]), list(state["rho"]), list(state["p"])
-
-    def finish(self, sim, summary):
-        g = sim.grid
-        shape = (0, *g.shape)
-        arrays = dict(
-            x=np.asarray(g.xc), y=np.asarray(g.yc), h=np.array(g.h),
-            floor=g.floor, wall=g.solid, exit=g.exit, D=sim.D,
-            t=np.array(self.t), rho=np.array(self.rho) if self.rho else np.zeros(shape),
-            p=np.array(self.p) if self.p else np.zeros(shape), rho_max=np.array(sim.rho_max), **_meta(sim),
-        )
-        write_npz(self.path, **arrays)
-
-
-class FrontsNPZ:
-    """``fronts.npz``: packed-zone boundary and crowd edge at every output time.
-
-    For ``kind`` in ``packed``, ``edge``: ``{kind}_xy`` (all contour points,
-    metres), ``{kind}_start`` (offsets: contour ``c`` is
-    ``xy[start[c]:start[c+1]]``), ``{kind}_frame`` (output index of each
-    contour), ``{kind}_length`` and ``{kind}_area`` per contour, and per output
-    ``{kind}_total_length`` / ``{kind}_total_area``; ``t`` the output times.
-    """
-
-    def __init__(self, path):
-        self.path = Path(path)
-        self.frames = []
-
-    def start(self, sim):
-        self.frames = []
-
-    def output(self, sim, row):
-        self.frames.append(sim.fronts())
-
-    def state(self):
-        return {"frames": list(self.frames)}
-
-    def restore(self, sim, state):
-        self.frames = list(state["frames"])
-
-    def finish(self, sim, summary):
-        arrays = {"t": np.array([f.t for f in self.frames]), **_meta(sim)}
-        for kind in ("packed", "edge"):
-            xy, start, frame, length, area = [], [0], [], [], []
-            tot_len, tot_area = [], []
-            for k, f in enumerate(self.frames):
-                for c in getattr(f, kind):
-                    xy.append(c)
-                    start.append(start[-1] + len(c))
-                    frame.append(k)
-                    length.append(contour_length(c))
-                    area.append(contour_area(c))
-                L, A = f.summary(kind)
-                tot_len.append(L)
-                tot_area.append(A)
-            arrays[f"{kind}_xy"] = np.concatenate(xy) if xy else np.zeros((0, 2))
-            arrays[f"{kind}_start"] = np.array(start, dtype=np.int64)
-            arrays[f"{kind}_frame"] = np.array(frame, dtype=np.int64)
-            arrays[f"{kind}_length"] = np.array(length, dtype=float)
-            arrays[f"{kind}_area"] = np.array(area, dtype=float)
-            arrays[f"{kind}_total_length"] = np.array(tot_len)
-            arrays[f"{kind}_total_area"] = np.array(tot_area)
-        write_npz(self.path, **arrays)
-
-
 class SummaryJSON:
     """``summary.json``: resolved parameters, version, counts, errors, evacuation times."""
 
@@ -188,10 +104,11 @@ class SummaryJSON:
 def standard_handlers(out_dir, scene):
     """The outputs of ``crowdfv run`` into ``out_dir``, as the scene's ``[output]`` table asks."""
     out = Path(out_dir)
+    o = scene.output
     hs = [TimeseriesCSV(out / "timeseries.csv")]
-    if scene.output.fields:
-        hs.append(FieldsNPZ(out / "fields.npz"))
-    if scene.output.fronts:
-        hs.append(FrontsNPZ(out / "fronts.npz"))
+    if o.fields:
+        hs.append(FieldsNetCDF(out / "fields.nc", dtype=o.fields_dtype, compress=o.fields_compression))
+    if o.fronts:
+        hs.append(FrontsNetCDF(out / "fronts.nc"))
     hs.append(SummaryJSON(out / "summary.json"))
     return hs
