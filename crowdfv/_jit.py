@@ -25,6 +25,7 @@ import tempfile
 from pathlib import Path
 
 import numba
+from numba.core import event
 
 from . import __version__
 
@@ -111,8 +112,6 @@ def announce_compilation(say):
     A kernel compiles when its cache (:func:`cache_dir`) has no entry for it yet: on the first run of
     an installation, or after ``crowdfv cache --clear``. Loading from the cache says nothing.
     """
-    from numba.core import event
-
     class Once(event.Listener):
         said = False
 
