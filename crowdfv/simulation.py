@@ -31,7 +31,7 @@ True
 
 from __future__ import annotations
 
-import copy
+import copy as _copy
 import logging
 import math
 import time
@@ -402,14 +402,16 @@ class Simulation:
     _STATE = ("rho", "t", "steps", "evacuated", "initial_mass", "counters", "max_kkt_residual",
               "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac")
 
-    def state(self) -> dict:
-        """Everything that evolves, copied: :meth:`restore` of it continues the run bit for bit.
+    def state(self, *, copy=True) -> dict:
+        """Everything that evolves: :meth:`restore` of it continues the run bit for bit.
 
         That includes the projector's state (:meth:`crowdfv.congestion.Projector.state`:
         the last LCP solutions and the multigrid hierarchy the next projection would move).
+        ``copy=False`` gives the live objects instead of copies (for a caller that writes
+        them out before the next step, as :class:`~crowdfv.checkpoint.Checkpointer` does).
         """
-        state = {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
-        state.update(self.projector.state())
+        state = {k: _copy.deepcopy(getattr(self, k)) if copy else getattr(self, k) for k in self._STATE}
+        state.update(self.projector.state(copy=copy))
         return state
 
     def restore(self, state: dict):
@@ -417,7 +419,7 @@ class Simulation:
         if np.shape(state["rho"]) != self.grid.shape:
             raise ValueError(f"the saved state is on a {np.shape(state['rho'])} grid, this one is {self.grid.shape}")
         for k in self._STATE:
-            setattr(self, k, copy.deepcopy(state[k]))
+            setattr(self, k, _copy.deepcopy(state[k]))
         self.projector.restore(state)
 
     # ------------------------------------------------------------------
@@ -432,7 +434,7 @@ def simulate(scene: Scene, *, out_dir=None, handlers=(), progress=False, checkpo
              stop=None, **solver_options) -> Result:
     """Run a scene to its end; with ``out_dir``, write the standard outputs there.
 
-    ``checkpoint_every`` (seconds of wall time) writes ``out_dir/checkpoint.pkl`` as the
+    ``checkpoint_every`` (seconds of wall time) writes ``out_dir/checkpoint.npz`` as the
     run goes; ``resume=True`` continues from it. ``solver_options`` go to
     :class:`Simulation` (``transport=``, ``lcp_solver=``, ...).
     """

@@ -26,7 +26,7 @@ def reference(tmp_path_factory):
     r = subprocess.run(crowdfv("run", HALL, "--out", out, *SETS, "--quiet"), capture_output=True, text=True,
                        timeout=600, cwd=ROOT)
     assert r.returncode == 0, r.stderr
-    assert not (out / "checkpoint.pkl").exists()  # a finished run leaves no checkpoint
+    assert not (out / "checkpoint.npz").exists()  # a finished run leaves no checkpoint
     return out
 
 
@@ -52,7 +52,7 @@ def test_sigkill_then_resume_gives_the_same_outputs_to_the_last_digit(tmp_path, 
     out = tmp_path / "hall"
     p = subprocess.Popen(crowdfv("run", HALL, "--out", out, *SETS, "--quiet", "--checkpoint-every", "0.4"),
                          cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _wait_for(out / "checkpoint.pkl", p)
+    _wait_for(out / "checkpoint.npz", p)
     time.sleep(0.3)  # let it write rows past the checkpoint: resuming must drop them
     if p.poll() is not None:
         pytest.fail("the run finished before it could be killed; make it longer")
@@ -66,7 +66,7 @@ def test_sigkill_then_resume_gives_the_same_outputs_to_the_last_digit(tmp_path, 
     assert r.returncode == 0, r.stderr
     _same_outputs(out, reference)
     s = json.loads((out / "summary.json").read_text())
-    assert s["interrupted"] is False and not (out / "checkpoint.pkl").exists()
+    assert s["interrupted"] is False and not (out / "checkpoint.npz").exists()
     # the killed run's leftovers: no temporary files in the output folder
     assert not [f for f in os.listdir(out) if f.endswith(".tmp")]
 
@@ -75,7 +75,7 @@ def test_ctrl_c_stops_cleanly_keeps_outputs_and_says_how_to_resume(tmp_path, ref
     out = tmp_path / "hall"
     p = subprocess.Popen(crowdfv("run", HALL, "--out", out, *SETS, "--quiet", "--checkpoint-every", "0.4"),
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_for(out / "checkpoint.pkl", p)
+    _wait_for(out / "checkpoint.npz", p)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
@@ -104,7 +104,7 @@ def test_resume_refuses_another_scene_and_a_missing_checkpoint(tmp_path):
     scene = load_scene(HALL, overrides=SETS[1::2])
     sim = Simulation(scene)
     sim.step()
-    Checkpointer(out / "checkpoint.pkl").save(sim, [], [], wall_seconds=0.0)
+    Checkpointer(out / "checkpoint.npz").save(sim, [], [], wall_seconds=0.0)
     r = subprocess.run(crowdfv("run", HALL, "--out", out, *SETS, "--set", "run.cfl=0.3", "--quiet", "--resume"),
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 2

@@ -23,9 +23,9 @@ def add_parser(sub):
     r.add_argument("--runs", type=positive_int, default=1, help="independent CA runs (ensemble); --model ca only")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no final message")
     r.add_argument("--resume", action="store_true",
-                   help="continue a killed or interrupted run from OUT/checkpoint.pkl (same scene and --set)")
+                   help="continue a killed or interrupted run from OUT/checkpoint.npz (same scene and --set)")
     r.add_argument("--checkpoint-every", type=positive_float, default=60.0, metavar="SECONDS",
-                   help="write OUT/checkpoint.pkl every SECONDS of wall time (default 60)")
+                   help="write OUT/checkpoint.npz every SECONDS of wall time (default 60)")
     add_record_arguments(r)
     return r
 

@@ -34,7 +34,7 @@ True
 
 from __future__ import annotations
 
-import copy
+import copy as _copy
 from typing import NamedTuple
 
 import numpy as np
@@ -211,25 +211,27 @@ class Projector:
                                                                          / (self._z_dt * self.rho_max))
         return p
 
-    def state(self) -> dict:
+    def state(self, *, copy=True) -> dict:
         """The last solutions and the multigrid hierarchy the next projection would move, copied.
 
         The hierarchy (:meth:`crowdfv.congestion.GeometricSA.from_stencil`) is part of it:
-        a fresh one gives the same projection only to round-off.
+        a fresh one gives the same projection only to round-off. ``copy=False``: the live
+        objects, not copies (to be written out before the next projection).
         """
-        state = {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
-        state["lcp_cache"] = copy.deepcopy(self._lcp_cache(build=False))
+        keep = _copy.deepcopy if copy else (lambda x: x)
+        state = {k: keep(getattr(self, k)) for k in self._STATE}
+        state["lcp_cache"] = keep(self._lcp_cache(build=False))
         return state
 
     def restore(self, state: dict):
         """Continue from a :meth:`state` of a projector of the same floor."""
         for k in self._STATE:
-            setattr(self, k, copy.deepcopy(state[k]))
+            setattr(self, k, _copy.deepcopy(state[k]))
         saved = state.get("lcp_cache") or {}
         if saved or self._lcp_cache(build=False):
             cache = self._lcp_cache(build=True)
             cache.clear()
-            cache.update(copy.deepcopy(saved))
+            cache.update(_copy.deepcopy(saved))
 
     def _lcp_cache(self, *, build):
         """The floor stencil's cache of the congestion operator (``{}`` when none was needed yet)."""
