@@ -403,7 +403,7 @@ def read_checkpoint(path, scene):
     if magic != _ZIP_MAGIC:
         raise SceneError(src, "", "not a crowdfv checkpoint (not an .npz archive; it is not loaded)")
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             if HEADER not in z.files:
                 raise SceneError(src, "", "not a crowdfv checkpoint (no header)")
             raw = z[HEADER]
