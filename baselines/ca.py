@@ -628,6 +628,42 @@ class CASimulation:
             self._dyn_bound += 1.0
             self._diffuse()
 
+    #: what evolves from step to step (:meth:`state`), besides the random generator's state
+    _STATE = ("_occ", "_pos", "_ids", "_dyn", "_dyn_bound", "n0", "evacuated", "steps", "person_updates")
+
+    def state(self) -> dict:
+        """Everything that evolves, copied, as arrays and plain values (the random state: its dict of ints).
+
+        :meth:`restore` of it continues the run bit for bit; it is data only, so
+        :func:`crowdfv.checkpoint.flatten` can write it to a checkpoint.
+
+        >>> from crowdfv.scene import parse_scene
+        >>> scene = parse_scene({"domain": {"bounds": [0, 0, 4, 2], "cell": 0.4,
+        ...                      "exit": [{"rect": [3.6, 0, 4, 2]}]},
+        ...                      "crowd": {"group": [{"rect": [0, 0, 2, 2], "density": 0.8}]},
+        ...                      "run": {"t_end": 5}})
+        >>> a = CASimulation(scene, seed=1)
+        >>> a.step(); saved = a.state(); a.step()
+        >>> b = CASimulation(scene, seed=2)
+        >>> b.restore(saved); b.step()
+        >>> bool(np.array_equal(a.cells(), b.cells())) and (a.steps, a.evacuated) == (b.steps, b.evacuated)
+        True
+        """
+        state = {k[1:] if k.startswith("_") else k: np.copy(v) if isinstance(v, np.ndarray) else v
+                 for k, v in ((k, getattr(self, k)) for k in self._STATE)}
+        state["rng"] = self.rng.bit_generator.state
+        return state
+
+    def restore(self, state: dict):
+        """Continue from a :meth:`state` of an automaton of the same scene."""
+        if np.shape(state["occ"]) != self._occ.shape:
+            raise ValueError(f"the saved state has {np.size(state['occ'])} cells, this lattice "
+                             f"{self._occ.size}")
+        for k in self._STATE:
+            v = state[k[1:] if k.startswith("_") else k]
+            setattr(self, k, np.array(v, dtype=getattr(self, k).dtype) if isinstance(v, np.ndarray) else v)
+        self.rng.bit_generator.state = state["rng"]
+
     def _weights(self, pos, nb):
         """Unnormalised transition weights ``exp(k_s S) exp(k_d D) (1 - n) xi``, ``(n, K)``.
 
