@@ -302,3 +302,33 @@ def test_flatten_refuses_what_is_not_data(bad):
 def test_unflatten_refuses_skeletons_it_did_not_write(skeleton):
     with pytest.raises(StateError):
         unflatten(skeleton, {"a0": np.zeros(4)})
+
+
+@pytest.mark.parametrize("ca", [{"neighbourhood": "moore", "friction": 0.5, "k_d": 2.0},
+                                {"neighbourhood": "von_neumann", "k_d": 0.0}])
+def test_the_automaton_resumes_bit_for_bit_from_a_checkpoint_file(tmp_path, ca):
+    # the automaton's state (lattice, persons, dynamic field, random state) as a data checkpoint
+    from baselines.ca import CASimulation
+    from crowdfv.checkpoint import read_checkpoint, write_checkpoint
+    from crowdfv.scene import parse_scene
+
+    scene = parse_scene({
+        "domain": {"bounds": [0, 0, 10, 10], "cell": 0.4, "wall": [{"rect": [9.6, 0.0, 10.0, 10.0]}],
+                   "exit": [{"rect": [9.6, 4.4, 10.0, 5.6]}]},
+        "crowd": {"max_density": 6.25, "speed": 1.3, "group": [{"rect": [0.0, 0.0, 9.6, 10.0], "density": 1.4}]},
+        "run": {"t_end": 60.0}, "ca": ca})
+    ref = CASimulation(scene, seed=3)
+    for _ in range(20):
+        ref.step()
+    path = tmp_path / CHECKPOINT_NAME
+    write_checkpoint(path, {"sim": ref.state(), "rows": [], "handlers": [], "wall_seconds": 0.0}, scene)
+    for _ in range(40):
+        ref.step()
+    again = CASimulation(scene, seed=4)  # another seed: everything random comes from the checkpoint
+    again.restore(read_checkpoint(path, scene)["sim"])
+    for _ in range(40):
+        again.step()
+    assert ref.evacuated > 0 and (again.steps, again.evacuated, again.n0) == (ref.steps, ref.evacuated, ref.n0)
+    assert np.array_equal(again.ids, ref.ids) and np.array_equal(again.cells(), ref.cells())
+    assert np.array_equal(again.dynamic_field, ref.dynamic_field)
+    assert again.rng.random() == ref.rng.random()
