@@ -312,7 +312,7 @@ def _is_namedtuple_class(cls):
 # the checkpoint file
 # ----------------------------------------------------------------------
 def _canonical(parameters):
-    return json.dumps(parameters, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return json.dumps(parameters, sort_keys=True, separators=(",", ":"))
 
 
 def scene_hash(scene):
@@ -371,7 +371,7 @@ def write_checkpoint(path, payload, scene):
     parameters = scene.to_dict()
     header = {"format": CHECKPOINT_FORMAT, "crowdfv": __version__, "scene_sha256": scene_hash(scene),
               "parameters": parameters, "state": skeleton}
-    text = json.dumps(header, allow_nan=False, separators=(",", ":"))
+    text = json.dumps(header, separators=(",", ":"))
     with atomic_open(path, "wb") as fh:
         np.savez(fh, **{HEADER: np.frombuffer(text.encode(), dtype=np.uint8)}, **arrays)
 

@@ -332,3 +332,12 @@ def test_the_automaton_resumes_bit_for_bit_from_a_checkpoint_file(tmp_path, ca):
     assert np.array_equal(again.ids, ref.ids) and np.array_equal(again.cells(), ref.cells())
     assert np.array_equal(again.dynamic_field, ref.dynamic_field)
     assert again.rng.random() == ref.rng.random()
+
+
+def test_the_checkpoint_benchmark_measures_a_real_file():
+    from crowdfv.bench.checkpoint import checkpoint_cost
+
+    r = checkpoint_cost(100, steps=2, repeat=1)
+    assert r["cells"] == 10_000 and r["packed_percent"] > 0
+    assert r["mib"] > 10_000 * 8 / 2**20  # at least the density field
+    assert r["write_s"] > 0 and r["read_s"] > 0
