@@ -169,9 +169,7 @@ def flatten(state):
         return {"array": name}
 
     def enc(x):
-        if x is None or isinstance(x, (bool, str)):
-            return x
-        if isinstance(x, int) and type(x) is int:
+        if x is None or type(x) in (bool, int, str):
             return x
         if type(x) is float:
             return x if math.isfinite(x) else {"float": repr(x)}
