@@ -50,7 +50,6 @@ import numpy as np
 from . import __version__
 from .congestion import multigrid as _mg
 from .congestion.problem import RowValues
-from .fronts import Fronts
 from .output import atomic_open
 from .scene import SceneError
 
@@ -75,7 +74,7 @@ def _allowed(*classes):
 
 #: the classes a checkpoint may hold, by their dotted names: rebuilt field by field
 #: (named tuples from their values, the others from their attributes), no constructor called
-ALLOWED = _allowed(RowValues, Fronts, _mg.GeometricSA, _mg.Frame, _mg.Stencils, _mg.FirstLevel, _mg.SecondLevel,
+ALLOWED = _allowed(RowValues, _mg.GeometricSA, _mg.Frame, _mg.Stencils, _mg.FirstLevel, _mg.SecondLevel,
                    _mg.Geometry, _mg.Operators, _mg.Level)
 _NAMES = {cls: name for name, cls in ALLOWED.items()}
 
