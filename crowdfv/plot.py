@@ -1,7 +1,7 @@
 """Static figures of an output folder (``crowdfv plot DIR``), PNG via matplotlib's Agg canvas.
 
 Works on the folder of ``crowdfv run`` (continuum: ``fields.nc``,
-``fronts.nc``, ``timeseries.csv``; automaton: ``timeseries.csv`` or
+``fronts/``, ``timeseries.csv``; automaton: ``timeseries.csv`` or
 ``ensemble.csv``, ``agents.npz``) and on the folder of ``crowdfv compare``
 (``fv/``, ``ca/``, ``comparison.csv``). Writes
 
@@ -93,10 +93,10 @@ def _summary(d):
 def _load_fv(d):
     from .output import read_fields, read_fronts, read_timeseries
 
-    fields, fronts = d / "fields.nc", d / "fronts.nc"
+    fields, fronts = d / "fields.nc", d / "fronts"
     return _FV(ts=read_timeseries(d / "timeseries.csv"), summary=_summary(d),
                fields=read_fields(fields) if fields.is_file() else None,
-               fronts=read_fronts(fronts) if fronts.is_file() else None)
+               fronts=read_fronts(fronts) if fronts.is_dir() else None)
 
 
 def _load_ca(d):

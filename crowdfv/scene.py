@@ -163,7 +163,7 @@ class RunParams:
 class OutputParams:
     #: stream rho and p at every output time to ``fields.nc`` (netCDF-4)
     fields: bool = True
-    #: track the fronts and stream them to ``fronts.nc``
+    #: track the fronts and write them to ``fronts/`` (one npz per output)
     fronts: bool = True
     #: storage of the fields: "float64" or "float32" (half the size)
     fields_dtype: str = "float64"

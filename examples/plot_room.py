@@ -2,7 +2,7 @@
 
     python examples/plot_room.py RESULTS_DIR [--out FIGURE.png] [--times 2 4 6 8]
 
-RESULTS_DIR is the ``--out`` folder of ``crowdfv run`` (it reads fields.nc and fronts.nc).
+RESULTS_DIR is the ``--out`` folder of ``crowdfv run`` (it reads fields.nc and fronts/).
 """
 
 import argparse
@@ -23,7 +23,7 @@ parser.add_argument("--times", type=float, nargs="+", default=[2.0, 4.0, 6.0, 8.
 args = parser.parse_args()
 
 f = read_fields(args.results / "fields.nc")
-fr = read_fronts(args.results / "fronts.nc")
+fr = read_fronts(args.results / "fronts")
 h = float(f["h"])
 x, y = f["x"], f["y"]
 extent = [x.min() - h / 2, x.max() + h / 2, y.min() - h / 2, y.max() + h / 2]

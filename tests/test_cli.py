@@ -54,7 +54,7 @@ def test_run_writes_the_documented_outputs(tmp_path):
     np.testing.assert_allclose(f["rho"].sum(axis=(1, 2)) * 0.04, ts["inside"], rtol=1e-12)
     assert (f["p"] >= 0).all() and f["p"].max() > 0
 
-    fr = read_fronts(out / "fronts.nc")
+    fr = read_fronts(out / "fronts")
     assert fr["packed_total_length"].max() > 0
     assert len(fr["packed_start"]) == len(fr["packed_length"]) + 1
 

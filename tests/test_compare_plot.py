@@ -29,7 +29,8 @@ def ensemble(tmp_path_factory):
 
 def test_compare_writes_both_models_and_the_comparison(ensemble):
     out = ensemble
-    for f in ("fv/timeseries.csv", "fv/fields.nc", "fv/fronts.nc", "fv/summary.json", "ca/ensemble.csv",
+    assert (out / "fv" / "fronts" / "000000.npz").is_file()
+    for f in ("fv/timeseries.csv", "fv/fields.nc", "fv/summary.json", "ca/ensemble.csv",
               "ca/ensemble_times.csv", "ca/summary.json", "ca/run-000/agents.npz", "ca/run-002/timeseries.csv",
               "comparison.csv", "comparison.json"):
         assert (out / f).is_file(), f

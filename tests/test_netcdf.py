@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from crowdfv import load_scene
-from crowdfv.output.netcdf import FieldsNetCDF, FrontsNetCDF, read_fields, read_fronts
+from crowdfv.output.netcdf import FieldsNetCDF, FrontsChunks, read_fields, read_fronts
 from crowdfv.simulation import Simulation, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -41,7 +41,7 @@ def streamed(tmp_path_factory):
     scene = load_scene(ROOM, overrides=["domain.cell=0.25", "run.t_end=8"])
     keep = Keep()
     res = simulate(scene, handlers=[FieldsNetCDF(out / "fields.nc"), FieldsNetCDF(out / "f32.nc", dtype="float32"),
-                                    FrontsNetCDF(out / "fronts.nc"), keep])
+                                    FrontsChunks(out / "fronts"), keep])
     return out, scene, keep, res
 
 
@@ -61,7 +61,20 @@ def test_fields_hold_every_output_bit_for_bit_with_cf_metadata(streamed):
     with netCDF4.Dataset(out / "fields.nc") as ds:
         assert ds.Conventions.startswith("CF-") and ds["time"].units == "s" and ds["x"].units == "m"
         assert ds["rho"].dimensions == ("time", "y", "x") and ds["rho"].units == "m-2"
-        assert ds["rho"].chunking() == [1, g.ny, g.nx]
+        assert ds.data_model == "NETCDF3_64BIT_DATA" and int(ds.records) == len(keep.t)
+
+
+def test_compressed_fields_are_netcdf4_with_zlib(tmp_path):
+    import netCDF4
+
+    scene = load_scene(ROOM, overrides=["domain.cell=0.25", "run.t_end=3"])
+    keep = Keep()
+    simulate(scene, handlers=[FieldsNetCDF(tmp_path / "z.nc", compress=True), keep])
+    f = read_fields(tmp_path / "z.nc")
+    np.testing.assert_array_equal(f["rho"], np.array(keep.rho))
+    with netCDF4.Dataset(tmp_path / "z.nc") as ds:
+        assert ds.data_model == "NETCDF4" and ds["rho"].filters()["zlib"]
+        assert ds["rho"].chunking() == [1, *keep.rho[0].shape]
 
 
 def test_float32_halves_the_fields(streamed):
@@ -76,7 +89,7 @@ def test_fronts_hold_every_contour(streamed):
     from crowdfv.fronts import contour_length
 
     out, _, keep, _ = streamed
-    fr = read_fronts(out / "fronts.nc")
+    fr = read_fronts(out / "fronts")
     np.testing.assert_array_equal(fr["t"], keep.t)
     for kind in ("packed", "edge"):
         contours = [(k, c) for k, f in enumerate(keep.fronts) for c in getattr(f, kind)]
@@ -100,12 +113,12 @@ def test_xarray_opens_the_fields(streamed):
 KILLED = """
 import sys, time
 from crowdfv import load_scene
-from crowdfv.output.netcdf import FieldsNetCDF, FrontsNetCDF
+from crowdfv.output.netcdf import FieldsNetCDF, FrontsChunks
 from crowdfv.simulation import simulate
 out = sys.argv[1]
 scene = load_scene(sys.argv[2], overrides=["domain.cell=0.1", "run.t_end=200", "run.output_every=0.05",
                                            "run.stop_when_evacuated=false"])
-simulate(scene, handlers=[FieldsNetCDF(out + "/fields.nc"), FrontsNetCDF(out + "/fronts.nc")])
+simulate(scene, handlers=[FieldsNetCDF(out + "/fields.nc"), FrontsChunks(out + "/fronts")])
 """
 
 
@@ -119,7 +132,7 @@ def test_a_run_killed_at_any_time_leaves_readable_files(tmp_path, after):
                              stdout=subprocess.DEVNULL, stderr=err)
         try:
             deadline = time.monotonic() + 120
-            while not (tmp_path / "fronts.nc").exists() and time.monotonic() < deadline and p.poll() is None:
+            while not (tmp_path / "fronts").exists() and time.monotonic() < deadline and p.poll() is None:
                 time.sleep(0.05)
             time.sleep(after)
             assert p.poll() is None, log.read_text()
@@ -128,7 +141,7 @@ def test_a_run_killed_at_any_time_leaves_readable_files(tmp_path, after):
             p.kill()
             p.wait(timeout=30)
     f = read_fields(tmp_path / "fields.nc")
-    fr = read_fronts(tmp_path / "fronts.nc")
+    fr = read_fronts(tmp_path / "fronts")
     n = len(f["t"])
     assert n >= 1 and f["rho"].shape[0] == n and np.all(np.isfinite(f["rho"]))
     np.testing.assert_allclose(f["t"], 0.05 * np.arange(n), rtol=0, atol=1e-9)
@@ -138,10 +151,10 @@ def test_a_run_killed_at_any_time_leaves_readable_files(tmp_path, after):
 
 def test_resume_continues_the_file_as_the_uninterrupted_run_wrote_it(tmp_path):
     scene = load_scene(ROOM, overrides=["domain.cell=0.25", "run.t_end=6", "run.output_every=0.5"])
-    whole = FieldsNetCDF(tmp_path / "whole.nc"), FrontsNetCDF(tmp_path / "whole_fronts.nc")
+    whole = FieldsNetCDF(tmp_path / "whole.nc"), FrontsChunks(tmp_path / "whole_fronts")
     simulate(scene, handlers=whole)
     # a run stopped after its 5th output, its handlers' states kept, then resumed with new handler objects
-    first = FieldsNetCDF(tmp_path / "part.nc"), FrontsNetCDF(tmp_path / "part_fronts.nc")
+    first = FieldsNetCDF(tmp_path / "part.nc"), FrontsChunks(tmp_path / "part_fronts")
     sim = Simulation(scene)
     for h in first:
         h.start(sim)
@@ -157,7 +170,7 @@ def test_resume_continues_the_file_as_the_uninterrupted_run_wrote_it(tmp_path):
         h.finish(sim, {})
     again = Simulation(scene)
     again.restore(saved)
-    second = FieldsNetCDF(tmp_path / "part.nc"), FrontsNetCDF(tmp_path / "part_fronts.nc")
+    second = FieldsNetCDF(tmp_path / "part.nc"), FrontsChunks(tmp_path / "part_fronts")
     for h, st in zip(second, states):
         h.restore(again, st)
     for t_out in np.arange(3.0, 6.01, 0.5):
@@ -169,7 +182,7 @@ def test_resume_continues_the_file_as_the_uninterrupted_run_wrote_it(tmp_path):
     a, b = read_fields(tmp_path / "whole.nc"), read_fields(tmp_path / "part.nc")
     for k in ("t", "rho", "p"):
         np.testing.assert_array_equal(a[k], b[k])
-    fa, fb = read_fronts(tmp_path / "whole_fronts.nc"), read_fronts(tmp_path / "part_fronts.nc")
+    fa, fb = read_fronts(tmp_path / "whole_fronts"), read_fronts(tmp_path / "part_fronts")
     for k in fa:
         if k not in ("params_json", "version"):
             np.testing.assert_array_equal(fa[k], fb[k], err_msg=k)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import crowdfv
-from crowdfv.output import (EXACT, REPORT, TABLE, TIMESERIES_COLUMNS, CSVStyle, FieldsNetCDF, FrontsNetCDF, SummaryJSON,
+from crowdfv.output import (EXACT, REPORT, TABLE, TIMESERIES_COLUMNS, CSVStyle, FieldsNetCDF, FrontsChunks, SummaryJSON,
                             TimeseriesCSV, atomic_path, format_value, read_timeseries, standard_handlers, write_json,
                             read_fields, read_fronts, write_npz, write_table)
 from crowdfv.scene import parse_scene
@@ -84,7 +84,7 @@ def test_write_npz(tmp_path):
 
 def test_standard_handlers_follow_the_output_table(tmp_path):
     kinds = lambda hs: [type(h) for h in hs]  # noqa: E731
-    assert kinds(standard_handlers(tmp_path, _scene())) == [TimeseriesCSV, FieldsNetCDF, FrontsNetCDF, SummaryJSON]
+    assert kinds(standard_handlers(tmp_path, _scene())) == [TimeseriesCSV, FieldsNetCDF, FrontsChunks, SummaryJSON]
     assert kinds(standard_handlers(tmp_path, _scene(fields=False, fronts=False))) == [TimeseriesCSV, SummaryJSON]
 
 
@@ -99,7 +99,7 @@ def test_the_handlers_write_what_the_run_returns(tmp_path):
         np.testing.assert_array_equal(ts[col], res.timeseries[col])  # bit for bit
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["version"] == crowdfv.__version__ and summary["parameters"] == scene.to_dict()
-    fields, fronts = read_fields(tmp_path / "fields.nc"), read_fronts(tmp_path / "fronts.nc")
+    fields, fronts = read_fields(tmp_path / "fields.nc"), read_fronts(tmp_path / "fronts")
     for z in (fields, fronts):
         assert str(z["version"]) == crowdfv.__version__
         assert json.loads(str(z["params_json"])) == scene.to_dict()

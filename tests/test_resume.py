@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -46,7 +47,7 @@ def _same_outputs(a, b):
     np.testing.assert_array_equal(fa["rho"], fb["rho"])
     np.testing.assert_array_equal(fa["p"], fb["p"])
     np.testing.assert_array_equal(fa["t"], fb["t"])
-    ra, rb = read_fronts(a / "fronts.nc"), read_fronts(b / "fronts.nc")
+    ra, rb = read_fronts(a / "fronts"), read_fronts(b / "fronts")
     np.testing.assert_array_equal(ra["packed_xy"], rb["packed_xy"])
 
 
@@ -145,8 +146,9 @@ def test_resuming_from_any_step_reproduces_the_run_exactly(tmp_path):
     for k in range(0, len(keep.payloads), 5):
         out = tmp_path / f"r{k}"
         out.mkdir()
-        for name in ("timeseries.csv", "fields.nc", "fronts.nc"):  # what a killed run leaves, and more
+        for name in ("timeseries.csv", "fields.nc"):  # what a killed run leaves, and more
             (out / name).write_bytes((tmp_path / "ref" / name).read_bytes())
+        shutil.copytree(tmp_path / "ref" / "fronts", out / "fronts")
         res = Simulation(scene).run(standard_handlers(out, scene), resume=keep.payloads[k])
         for col, values in ref.timeseries.items():
             np.testing.assert_array_equal(res.timeseries[col], values, err_msg=f"{col} after resuming at step {k}")

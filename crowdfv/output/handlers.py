@@ -8,8 +8,8 @@ A handler has three methods::
 
 The standard set (:func:`standard_handlers`) writes ``timeseries.csv``
 (appended row by row and flushed, so a killed run keeps every completed
-row), ``fields.nc`` and ``fronts.nc`` (netCDF-4, appended and synced at
-every output: :mod:`crowdfv.output.netcdf`) and ``summary.json`` (written
+row), ``fields.nc`` and ``fronts/`` (appended and synced at every
+output: :mod:`crowdfv.output.netcdf`) and ``summary.json`` (written
 atomically: a temporary file, then a rename). The netCDF files carry the
 resolved parameters and the package version as attributes; the CSV's
 parameters are in the ``summary.json`` beside it.
@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import __version__
 from .files import EXACT, format_value, write_json
-from .netcdf import FieldsNetCDF, FrontsNetCDF
+from .netcdf import FieldsNetCDF, FrontsChunks
 
 __all__ = ["TIMESERIES_COLUMNS", "TimeseriesCSV", "SummaryJSON", "standard_handlers"]
 
@@ -109,6 +109,6 @@ def standard_handlers(out_dir, scene):
     if o.fields:
         hs.append(FieldsNetCDF(out / "fields.nc", dtype=o.fields_dtype, compress=o.fields_compression))
     if o.fronts:
-        hs.append(FrontsNetCDF(out / "fronts.nc"))
+        hs.append(FrontsChunks(out / "fronts"))
     hs.append(SummaryJSON(out / "summary.json"))
     return hs

@@ -1,25 +1,28 @@
-"""Fields and fronts streamed to netCDF-4 files, one record per output time.
+"""Fields and fronts streamed to disk as the run goes, one record per output time.
 
 ``fields.nc`` (:class:`FieldsNetCDF`) follows the CF conventions: dimensions ``time`` (unlimited),
 ``y``, ``x``; coordinates ``time`` (s), ``y``, ``x`` (cell centres, m); static ``floor``, ``wall``,
 ``exit`` (0/1 masks) and ``D`` (the geodesic distance to the targets, m); at every output ``rho``
 (persons/m^2) and ``p`` (the pressure in density units, ``persons/m^2``; see the numerics docs), as
-``float64`` or, with ``output.fields_dtype = "float32"``, half the size. Variables are chunked one
-record by a tile of cells, optionally compressed (zlib level 1 with shuffle, readable everywhere). The resolved parameters
-(``parameters_json``), the package version and the scene are global attributes.
+``float64`` or, with ``output.fields_dtype = "float32"``, half the size. The resolved parameters
+(``parameters_json``), the package version and the scene are global attributes; ``records`` is the
+number of complete records.
 
-``fronts.nc`` (:class:`FrontsNetCDF`) holds the contours of the packed zone's boundary and of the
-crowd's edge as CF contiguous ragged arrays: for ``kind`` in ``packed``, ``edge``, the points
-``{kind}_x``, ``{kind}_y`` (dimension ``{kind}_point``), and per contour ``{kind}_start`` (offset of
-its first point), ``{kind}_count`` (its points), ``{kind}_frame`` (the output it belongs to),
-``{kind}_length`` and ``{kind}_area``; per output ``{kind}_total_length`` and ``{kind}_total_area``.
+The file is netCDF's 64-bit-data (CDF-5) format: records are appended after the header, and the
+``records`` attribute is updated only after a record's data are synced, so a run killed at any
+moment leaves a file that every netCDF reader opens, holding every output written before the kill.
+netCDF-4 (HDF5) files are not safe that way: a kill during HDF5's metadata flush can leave the
+whole file unreadable (seen in this package's kill test). ``output.fields_compression = true``
+writes netCDF-4 with zlib instead (chunked one record by tiles of at most :data:`TILE` cells):
+smaller files, costlier outputs, and that risk.
 
-Both are appended at every output and synchronised to disk (``Dataset.sync``), so memory does not
-grow with the number of outputs and a run killed between two outputs leaves files that hold every
-output written so far. A checkpoint records how many records were written; a resumed run writes
-from there on (a killed run may have written more: they are written again, with the same values).
-:func:`read_fields` and :func:`read_fronts` return their contents as the dictionaries that the old
-``fields.npz`` / ``fronts.npz`` had, for the package's own readers (plot, compare, recording).
+``fronts/`` (:class:`FrontsChunks`) holds the contours of the packed zone's boundary and of the
+crowd's edge, one small ``.npz`` per output, each written atomically.
+
+A checkpoint records how many records were written; a resumed run writes from there on (a killed
+run may have written more: they are written again, with the same values). :func:`read_fields` and
+:func:`read_fronts` return their contents as the dictionaries that the old ``fields.npz`` /
+``fronts.npz`` had, for the package's own readers (plot, compare, recording).
 
 Reading them elsewhere::
 
@@ -39,8 +42,9 @@ import numpy as np
 from .. import __version__
 from ..fronts import contour_area, contour_length
 from ..scene import SceneError
+from .files import write_npz
 
-__all__ = ["FieldsNetCDF", "FrontsNetCDF", "read_fields", "read_fronts", "FIELD_DTYPES", "TILE"]
+__all__ = ["FieldsNetCDF", "FrontsChunks", "read_fields", "read_fronts", "FIELD_DTYPES", "TILE"]
 
 #: ``output.fields_dtype`` names and the numpy types they store
 FIELD_DTYPES = {"float64": np.float64, "float32": np.float32}
@@ -53,17 +57,33 @@ def _attributes(sim):
             "scene": str(sim.scene.source), "parameters_json": json.dumps(sim.scene.to_dict())}
 
 
-class _Stream:
-    """One netCDF-4 file with an unlimited ``time`` dimension, appended and synced at each output."""
+class FieldsNetCDF:
+    """``fields.nc``: masks, ``D``, and ``rho`` and ``p`` at every output time, streamed.
 
-    def __init__(self, path):
+    Parameters
+    ----------
+    path : str or Path
+    dtype : {"float64", "float32"}
+        Storage of ``rho``, ``p`` and ``D``.
+    compress : bool
+        netCDF-4 with zlib (level 1) and the shuffle filter: smaller files that every netCDF reader
+        opens, but an output costs several steps at 10^6 cells, and a kill during a write can spoil
+        the file (see the module's notes); off by default.
+    """
+
+    def __init__(self, path, *, dtype="float64", compress=False):
         self.path = Path(path)
         self._ds = None
         self._n = 0
+        if dtype not in FIELD_DTYPES:
+            raise ValueError(f"dtype must be one of {', '.join(FIELD_DTYPES)}, not {dtype!r}")
+        self.dtype = np.dtype(FIELD_DTYPES[dtype])
+        self.compress = bool(compress)
 
     def start(self, sim):
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._ds = netCDF4.Dataset(self.path, "w", format="NETCDF4")
+        fmt = "NETCDF4" if self.compress else "NETCDF3_64BIT_DATA"
+        self._ds = netCDF4.Dataset(self.path, "w", format=fmt)
         self._ds.setncatts(_attributes(sim))
         self._define(self._ds, sim)
         self._ds.setncattr("records", np.int64(0))
@@ -71,11 +91,14 @@ class _Stream:
         self._n = 0
 
     def output(self, sim, row):
-        self._ds["time"][self._n] = sim.t
-        self._write(self._ds, sim, self._n)
+        ds = self._ds
+        ds["time"][self._n] = sim.t
+        ds["rho"][self._n] = sim.rho.astype(self.dtype, copy=False)
+        ds["p"][self._n] = sim.p.astype(self.dtype, copy=False)
+        ds.sync()  # the record's data first,
         self._n += 1
-        self._ds.setncattr("records", np.int64(self._n))  # the records a reader may trust
-        self._ds.sync()
+        ds.setncattr("records", np.int64(self._n))  # then the count a reader trusts
+        ds.sync()
 
     def state(self):
         return {"records": self._n}
@@ -93,49 +116,17 @@ class _Stream:
             self._ds.close()
             raise SceneError(str(self.path), "", "written by another scene; resume with the same scene and --set")
         self._n = int(state["records"])
-        self._rewind(self._ds, self._n)
 
     def finish(self, sim, summary):
         if self._ds is not None:
             self._ds.close()
             self._ds = None
 
-    # what a subclass writes
     def _define(self, ds, sim):
-        ds.createDimension("time", None)
-        t = ds.createVariable("time", "f8", ("time",), chunksizes=(512,))
-        t.setncatts({"units": "s", "long_name": "simulated time", "standard_name": "time", "axis": "T"})
-
-    def _write(self, ds, sim, n):
-        raise NotImplementedError
-
-    def _rewind(self, ds, n):
-        pass
-
-
-class FieldsNetCDF(_Stream):
-    """``fields.nc``: masks, ``D``, and ``rho`` and ``p`` at every output time, streamed.
-
-    Parameters
-    ----------
-    path : str or Path
-    dtype : {"float64", "float32"}
-        Storage of ``rho``, ``p`` and ``D``.
-    compress : bool
-        zlib (level 1) with the shuffle filter: smaller files that every netCDF reader opens, but an
-        output costs several steps at 10^6 cells (``crowdfv bench output``); off by default.
-    """
-
-    def __init__(self, path, *, dtype="float64", compress=False):
-        super().__init__(path)
-        if dtype not in FIELD_DTYPES:
-            raise ValueError(f"dtype must be one of {', '.join(FIELD_DTYPES)}, not {dtype!r}")
-        self.dtype = np.dtype(FIELD_DTYPES[dtype])
-        self.compress = bool(compress)
-
-    def _define(self, ds, sim):
-        super()._define(ds, sim)
         g = sim.grid
+        ds.createDimension("time", None)
+        t = ds.createVariable("time", "f8", ("time",))
+        t.setncatts({"units": "s", "long_name": "simulated time", "standard_name": "time", "axis": "T"})
         ds.createDimension("y", g.ny)
         ds.createDimension("x", g.nx)
         for name, values in (("x", g.xc[0]), ("y", g.yc[:, 0])):
@@ -145,89 +136,80 @@ class FieldsNetCDF(_Stream):
         ds.setncatts({"cell_size_m": float(g.h), "rho_max": float(sim.rho_max)})
         for name, mask, meaning in (("floor", g.floor, "walkable floor cell"), ("wall", g.solid, "solid cell"),
                                     ("exit", g.exit, "exit cell (absorbs people)")):
-            v = ds.createVariable(name, "u1", ("y", "x"), zlib=self.compress)
+            v = ds.createVariable(name, "u1", ("y", "x"), **self._packing(g, static=True))
             v.setncatts({"long_name": meaning, "flag_values": np.array([0, 1], dtype="u1"),
                          "flag_meanings": "no yes"})
             v[:] = np.asarray(mask, dtype="u1")
-        kw = self._chunking(g)
-        d = ds.createVariable("D", self.dtype, ("y", "x"), zlib=self.compress, shuffle=self.compress)
+        d = ds.createVariable("D", self.dtype, ("y", "x"), **self._packing(g, static=True))
         d.setncatts({"units": "m", "long_name": "geodesic distance to the targets (inf off the floor)"})
         d[:] = np.asarray(sim.D, dtype=self.dtype)
         for name, long_name in (("rho", "crowd density"), ("p", "congestion pressure (density units)")):
-            v = ds.createVariable(name, self.dtype, ("time", "y", "x"), **kw)
+            v = ds.createVariable(name, self.dtype, ("time", "y", "x"), **self._packing(g, static=False))
             v.setncatts({"units": "m-2", "long_name": long_name, "coordinates": "time y x"})
 
-    def _chunking(self, g):
-        return {"zlib": self.compress, "complevel": 1, "shuffle": self.compress,
-                "chunksizes": (1, min(g.ny, TILE), min(g.nx, TILE))}
+    def _packing(self, g, *, static):
+        """Compression and chunks of a variable (netCDF-4 only; the CDF-5 format has neither)."""
+        if not self.compress:
+            return {}
+        tile = (min(g.ny, TILE), min(g.nx, TILE))
+        return {"zlib": True, "complevel": 1, "shuffle": True, "chunksizes": tile if static else (1, *tile)}
 
-    def _write(self, ds, sim, n):
-        ds["rho"][n] = sim.rho.astype(self.dtype, copy=False)
-        ds["p"][n] = sim.p.astype(self.dtype, copy=False)
 
+class FrontsChunks:
+    """``fronts/``: the packed zone's boundary and the crowd's edge, one ``NNNNNN.npz`` per output.
 
-class FrontsNetCDF(_Stream):
-    """``fronts.nc``: the packed zone's boundary and the crowd's edge at every output, as ragged arrays."""
+    Each chunk is written atomically (temporary file, then rename), so a killed run leaves every
+    output written before the kill and never half a file. A chunk holds ``t``, ``{kind}_xy`` (the
+    points of its contours), ``{kind}_count`` (points per contour), ``{kind}_length``,
+    ``{kind}_area`` for ``kind`` in ``packed``, ``edge``, plus ``parameters_json`` and ``version``.
+    :func:`read_fronts` assembles them in the layout of the former ``fronts.npz``.
+    """
 
     KINDS = ("packed", "edge")
 
-    def _define(self, ds, sim):
-        super()._define(ds, sim)
-        for kind in self.KINDS:
-            ds.createDimension(f"{kind}_point", None)
-            ds.createDimension(f"{kind}_contour", None)
-            for axis in ("x", "y"):
-                v = ds.createVariable(f"{kind}_{axis}", "f8", (f"{kind}_point",), zlib=True, complevel=1,
-                                      chunksizes=(1024,))
-                v.setncatts({"units": "m", "long_name": f"{axis} of the {kind} contours' points"})
-            for name, typ, what in (("start", "i8", "index of the contour's first point"),
-                                    ("count", "i8", "points of the contour"),
-                                    ("frame", "i8", "output (time index) of the contour"),
-                                    ("length", "f8", "length of the contour (m)"),
-                                    ("area", "f8", "signed area enclosed by the contour (m2)")):
-                v = ds.createVariable(f"{kind}_{name}", typ, (f"{kind}_contour",), zlib=True, complevel=1,
-                                      chunksizes=(512,))
-                v.long_name = what
-            for name, what in (("total_length", "total length of the contours (m)"),
-                               ("total_area", "total area enclosed (m2)")):
-                v = ds.createVariable(f"{kind}_{name}", "f8", ("time",), chunksizes=(512,))
-                v.long_name = what
-            ds[f"{kind}_count"].sample_dimension = f"{kind}_point"
+    def __init__(self, path):
+        self.path = Path(path)
+        self._n = 0
+
+    def _chunk(self, n):
+        return self.path / f"{n:06d}.npz"
 
     def start(self, sim):
-        self._ends = {kind: (0, 0) for kind in self.KINDS}  # (points, contours) written so far
-        super().start(sim)
+        self.path.mkdir(parents=True, exist_ok=True)
+        for old in self.path.glob("*.npz"):
+            old.unlink()
+        self._n = 0
 
-    def _write(self, ds, sim, n):
-
+    def output(self, sim, row):
         f = sim.fronts()
+        arrays = {"t": np.float64(sim.t), "parameters_json": np.array(json.dumps(sim.scene.to_dict())),
+                  "version": np.array(__version__)}
         for kind in self.KINDS:
-            contours = getattr(f, kind)
-            p0, c0 = self._ends[kind]
-            counts = np.array([len(c) for c in contours], dtype=np.int64)
-            if contours:
-                xy = np.concatenate(contours)
-                ds[f"{kind}_x"][p0:p0 + len(xy)] = xy[:, 0]
-                ds[f"{kind}_y"][p0:p0 + len(xy)] = xy[:, 1]
-                k = slice(c0, c0 + len(contours))
-                ds[f"{kind}_start"][k] = p0 + np.concatenate([[0], np.cumsum(counts)[:-1]])
-                ds[f"{kind}_count"][k] = counts
-                ds[f"{kind}_frame"][k] = np.full(len(contours), n, dtype=np.int64)
-                ds[f"{kind}_length"][k] = np.array([contour_length(c) for c in contours])
-                ds[f"{kind}_area"][k] = np.array([contour_area(c) for c in contours])
-            length, area = f.summary(kind)
-            ds[f"{kind}_total_length"][n] = length
-            ds[f"{kind}_total_area"][n] = area
-            self._ends[kind] = (p0 + int(counts.sum()), c0 + len(contours))
+            cs = getattr(f, kind)
+            arrays[f"{kind}_xy"] = np.concatenate(cs) if cs else np.zeros((0, 2))
+            arrays[f"{kind}_count"] = np.array([len(c) for c in cs], dtype=np.int64)
+            arrays[f"{kind}_length"] = np.array([contour_length(c) for c in cs], dtype=float)
+            arrays[f"{kind}_area"] = np.array([contour_area(c) for c in cs], dtype=float)
+        write_npz(self._chunk(self._n), **arrays)
+        self._n += 1
 
-    def _rewind(self, ds, n):
-        """Where the first ``n`` records end (the contours of later records are written again)."""
-        self._ends = {}
-        for kind in self.KINDS:
-            keep = np.asarray(ds[f"{kind}_frame"][:], dtype=np.int64) < n
-            count = np.asarray(ds[f"{kind}_count"][:], dtype=np.int64)[keep]
-            start = np.asarray(ds[f"{kind}_start"][:], dtype=np.int64)[keep]
-            self._ends[kind] = (int(start[-1] + count[-1]) if count.size else 0, int(count.size))
+    def state(self):
+        return {"records": self._n}
+
+    def restore(self, sim, state):
+        """Continue after the first ``state['records']`` chunks (later ones, of a killed run, are removed)."""
+        n = int(state["records"])
+        for k in range(n):
+            if not self._chunk(k).is_file():
+                raise SceneError(str(self._chunk(k)), "", "missing: the run cannot resume its fronts (run again "
+                                 "without --resume)")
+        for later in self.path.glob("*.npz"):
+            if later.stem.isdigit() and int(later.stem) >= n:
+                later.unlink()
+        self._n = n
+
+    def finish(self, sim, summary):
+        pass
 
 
 def _records(ds):
@@ -255,28 +237,35 @@ def read_fields(path):
 
 
 def read_fronts(path):
-    """The contents of ``fronts.nc`` as ``fronts.npz`` had them: ``{kind}_xy``, ``{kind}_start`` (offsets,
+    """The contents of ``fronts/`` as ``fronts.npz`` had them: ``{kind}_xy``, ``{kind}_start`` (offsets,
     ``n + 1``), ``{kind}_frame``, ``{kind}_length``, ``{kind}_area``, ``{kind}_total_length``,
     ``{kind}_total_area``, ``t``, ``params_json``, ``version``."""
-    out = {}
-    with netCDF4.Dataset(path, "r") as ds:
-        ds.set_auto_mask(False)
-        n = _records(ds)
-        out["t"] = np.asarray(ds["time"][:n])
-        for kind in FrontsNetCDF.KINDS:
-            frame = np.asarray(ds[f"{kind}_frame"][:], dtype=np.int64)
-            keep = frame < n
-            start = np.asarray(ds[f"{kind}_start"][:], dtype=np.int64)[keep]
-            count = np.asarray(ds[f"{kind}_count"][:], dtype=np.int64)[keep]
-            x, y = np.asarray(ds[f"{kind}_x"][:]), np.asarray(ds[f"{kind}_y"][:])
-            pts = [np.column_stack([x[s:s + c], y[s:s + c]]) for s, c in zip(start, count)]
-            out[f"{kind}_xy"] = np.concatenate(pts) if pts else np.zeros((0, 2))
-            out[f"{kind}_start"] = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
-            out[f"{kind}_frame"] = frame[keep]
-            out[f"{kind}_length"] = np.asarray(ds[f"{kind}_length"][:])[keep]
-            out[f"{kind}_area"] = np.asarray(ds[f"{kind}_area"][:])[keep]
-            out[f"{kind}_total_length"] = np.asarray(ds[f"{kind}_total_length"][:n])
-            out[f"{kind}_total_area"] = np.asarray(ds[f"{kind}_total_area"][:n])
-        out["params_json"] = ds.getncattr("parameters_json")
-        out["version"] = ds.getncattr("crowdfv_version")
-    return out
+    path = Path(path)
+    chunks = sorted(p for p in path.glob("*.npz") if p.stem.isdigit())
+    if not chunks:
+        raise SceneError(str(path), "", "no fronts here (expected NNNNNN.npz chunks)")
+    out = {"t": [], **{f"{kind}_{k}": [] for kind in FrontsChunks.KINDS
+                       for k in ("xy", "count", "frame", "length", "area", "total_length", "total_area")}}
+    for n, chunk in enumerate(chunks):
+        with np.load(chunk, allow_pickle=False) as z:
+            out["t"].append(float(z["t"]))
+            out["params_json"], out["version"] = str(z["parameters_json"]), str(z["version"])
+            for kind in FrontsChunks.KINDS:
+                lengths, areas = z[f"{kind}_length"], z[f"{kind}_area"]
+                out[f"{kind}_xy"].append(z[f"{kind}_xy"])
+                out[f"{kind}_count"].append(z[f"{kind}_count"])
+                out[f"{kind}_frame"].append(np.full(lengths.size, n, dtype=np.int64))
+                out[f"{kind}_length"].append(lengths)
+                out[f"{kind}_area"].append(areas)
+                out[f"{kind}_total_length"].append(float(sum(lengths.tolist())))
+                out[f"{kind}_total_area"].append(float(sum(areas.tolist())))
+    res = {"t": np.array(out["t"]), "params_json": out["params_json"], "version": out["version"]}
+    for kind in FrontsChunks.KINDS:
+        count = np.concatenate(out[f"{kind}_count"])
+        res[f"{kind}_xy"] = np.concatenate(out[f"{kind}_xy"]).reshape(-1, 2)
+        res[f"{kind}_start"] = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+        for k in ("frame", "length", "area"):
+            res[f"{kind}_{k}"] = np.concatenate(out[f"{kind}_{k}"])
+        res[f"{kind}_total_length"] = np.array(out[f"{kind}_total_length"])
+        res[f"{kind}_total_area"] = np.array(out[f"{kind}_total_area"])
+    return res
