@@ -237,7 +237,7 @@ class Simulation:
         bounds = self.projector.bounds(rho, hi=hi, dt=dt)
         if bounds is not None:
             t0 = time.perf_counter()
-            projection = self.projector.project(rho, bounds)
+            projection = self.projector.project(rho, bounds, dt=dt)
             self.counters["working_set_growths"] += projection.growths
             if projection.failure is not None:
                 return None, projection.failure

@@ -128,3 +128,37 @@ def test_state_and_restore_continue_bit_for_bit(rng, steps):
     nxt_a, rho_a = _project(a, rho * 1.05)
     nxt_b, rho_b = _project(b, rho * 1.05)
     assert np.array_equal(rho_a, rho_b) and np.array_equal(nxt_a.z.values, nxt_b.z.values)
+
+
+def _packed_room(n=250):
+    """A 10 m room at n cells across, a block at rho_max in front of its 2 m door from the start."""
+    from crowdfv.scene import parse_scene
+
+    h = 10.0 / n
+    return parse_scene({"domain": {"bounds": [0, 0, 10, 10], "cell": h, "exit": [{"rect": [10 - h, 4, 10, 6]}]},
+                        "crowd": {"max_density": 5.0, "speed": 1.3,
+                                  "group": [{"rect": [4, 1, 10 - h, 9], "density": 5.0},
+                                            {"rect": [0, 1, 4, 9], "density": 2.0}]},
+                        "run": {"t_end": 10.0}})
+
+
+def test_irregular_steps_keep_the_warm_start_good():
+    """Landing steps of 1e-6 dt and 0.3 dt, long and short steps alternating: no fallback, and the
+    active-set iterations of every full step within 1 of the same step in a run of regular steps."""
+    from crowdfv.simulation import Simulation
+
+    scene = _packed_room()
+    regular, irregular = Simulation(scene), Simulation(scene)
+    dt = regular.dt_stable
+    for _ in range(3):  # warm both up identically
+        regular.step()
+        irregular.step()
+    its_regular = [regular.step().lcp.iterations for _ in range(8)]
+    its_irregular = []
+    for short in (1e-6, 0.3, 1e-6, 0.5, 0.3, 1e-6, 0.7, 0.3):
+        a = irregular.step(dt=short * dt)
+        b = irregular.step()  # the full step after a short one: the case that fell back
+        assert not a.fallback and not b.fallback
+        its_irregular.append(b.lcp.iterations)
+    assert irregular.counters["fallbacks"] == 0
+    assert max(its_irregular) <= max(its_regular) + 1, (its_irregular, its_regular)

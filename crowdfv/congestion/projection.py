@@ -8,8 +8,10 @@ around the over-full cells and the last packed zone:
 - growth: when a packed row ends on the set's boundary, the set grows
   (``width *= 4``) and the LCP is solved again, starting from the last solution;
   at the whole floor it is the floor's LCP;
-- warm start: the last solution, extrapolated linearly in time when the two
-  last ones are known;
+- warm start: the last pressure, extrapolated linearly in time when the two
+  last ones are known (the pressure, not the LCP's unknown ``z = dt rho_max p / h^2``,
+  which scales with the step that produced it: a shortened step's solution must not be
+  extrapolated as if it were a full one), converted to the new step;
 - fallback: a breakdown or a non-converged result of the LCP solver hands the
   problem to the fallback solver (from no guess).
 
@@ -102,7 +104,7 @@ class Projector:
     """
 
     #: the attributes that evolve from step to step (:meth:`state`; the keys are those of a checkpoint)
-    _STATE = ("z", "_z_older", "_z_dt")
+    _STATE = ("z", "_z_older", "_z_dt", "_z_older_dt")
 
     def __init__(self, grid, *, rho_max, lcp_solver=active_set, fallback_solver=policy_iteration, inner=auto_inner):
         self.grid = grid
@@ -115,6 +117,7 @@ class Projector:
         self.z = None  # last LCP solution (density units), the warm start
         self._z_older = None  # the one before, for a linear extrapolation in time
         self._z_dt = None  # the step of the last LCP solution: p = z h^2 / (dt rho_max)
+        self._z_older_dt = None  # the step of the one before
 
     @property
     def operator(self) -> CongestionOperator:
@@ -138,19 +141,20 @@ class Projector:
             over = over or bool(capped_over.any())
         return Bounds(capped_over, upper) if over else None
 
-    def project(self, rho, bounds: Bounds) -> Projection:
+    def project(self, rho, bounds: Bounds, *, dt=None) -> Projection:
         """The LCP of the step on a working set around the over-full cells and the last packed zone.
 
         ``bounds`` from :meth:`bounds`. The set grows (and the LCP is solved again
         from its solution) when a packed row ends on its boundary; at the whole
         floor it is the floor's LCP. ``rho`` is not changed: add
         :attr:`Projection.delta` to the rows ``Projection.z.rows``. BLAS runs on
-        one thread meanwhile (also when the caller owns the loop).
+        one thread meanwhile (also when the caller owns the loop). ``dt``: the step
+        being projected (for the warm start; ``None``: the step of the last solution).
         """
         with _blas_controller().limit(limits=1, user_api="blas"):
-            return self._project_pinned(rho, bounds.capped_over, bounds.upper)
+            return self._project_pinned(rho, bounds.capped_over, bounds.upper, dt)
 
-    def _project_pinned(self, rho, capped_over, upper):
+    def _project_pinned(self, rho, capped_over, upper, dt):
         op = self.operator
         seed = rho > self.rho_max * (1 + OVERFULL_TOL)
         if capped_over is not None and capped_over.any():
@@ -165,7 +169,7 @@ class Projector:
             ws = op.working_set(seed, width=width)
             rs = rho.ravel()[op.cells[ws.rows]]
             problem = ws.problem(rs, rho_max=self.rho_max, upper=None if upper is None else upper[ws.rows])
-            z0 = self._warm_start(ws.rows) if guess is None else guess(ws.rows)
+            z0 = self._warm_start(ws.rows, dt) if guess is None else guess(ws.rows)
             try:
                 lcp = self.lcp_solver(problem, z0=z0, inner=self.inner)
             except (ArithmeticError, RuntimeError, ValueError, np.linalg.LinAlgError):
@@ -183,24 +187,38 @@ class Projector:
             growths += 1
             guess = z.at
 
-    def _warm_start(self, rows):
-        """Initial guess of the LCP on ``rows``: the last pressure, linearly extrapolated when two are known."""
+    def _warm_start(self, rows, dt=None):
+        """Initial guess of the LCP of a step ``dt`` on ``rows``: the last pressure, extrapolated in time.
+
+        With ``c = h^2 / rho_max`` the pressure of a solution of step ``dt_k`` is
+        ``p_k = c z_k / dt_k``. The last one (``p1``, step ``dt1``) and the one before (``p0``,
+        ``dt0``) extrapolate linearly to ``p = p1 + (p1 - p0) dt / dt1``, i.e.
+        ``z = r z1 + r^2 (z1 - s z0)`` with ``r = dt / dt1``, ``s = dt1 / dt0`` (equal steps:
+        ``2 z1 - z0``). When one of the steps is less than half the next (a step shortened to
+        land on an output time: the pressure of a very short step carries the LCP's tolerance
+        divided by that step), the slope is not extrapolated: the pressure is held, ``z = r z1``.
+        """
         if self.z is None:
             return None
-        if self._z_older is None:
-            return self.z.at(rows)
-        return 2.0 * self.z.at(rows) - self._z_older.at(rows)
+        r = 1.0 if dt is None else dt / self._z_dt
+        s = None if self._z_older is None else self._z_dt / self._z_older_dt
+        if s is None or r > 2.0 or s > 2.0:
+            return self.z.at(rows) if r == 1.0 else r * self.z.at(rows)
+        if r == 1.0 and s == 1.0:
+            return 2.0 * self.z.at(rows) - self._z_older.at(rows)
+        z1 = self.z.at(rows)
+        return r * z1 + (r * r) * (z1 - s * self._z_older.at(rows))
 
     def accept(self, projection: Projection, dt):
         """The step of size ``dt`` was taken with ``projection``: it is the next warm start."""
-        self._z_older = self.z
+        self._z_older, self._z_older_dt = self.z, self._z_dt
         self.z = projection.z
         self._z_dt = dt
 
     def reset(self):
         """A step without a projection: nothing is packed, the next projection starts cold."""
         if self.z is not None:
-            self.z = self._z_older = self._z_dt = None
+            self.z = self._z_older = self._z_dt = self._z_older_dt = None
 
     def pressure(self):
         """Pressure of the last projection (m^2/s) on the grid (0 when nothing is packed)."""
@@ -224,7 +242,7 @@ class Projector:
     def restore(self, state: dict):
         """Continue from a :meth:`state` of a projector of the same floor."""
         for k in self._STATE:
-            setattr(self, k, copy.deepcopy(state[k]))
+            setattr(self, k, copy.deepcopy(state.get(k)))
         saved = state.get("lcp_cache") or {}
         if saved or self._lcp_cache(build=False):
             cache = self._lcp_cache(build=True)
