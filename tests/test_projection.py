@@ -120,7 +120,7 @@ def test_state_and_restore_continue_bit_for_bit(rng, steps):
         proj, rho = _project(a, rho * 1.05)
         a.accept(proj, 0.1)
     saved = a.state()
-    assert set(saved) == {"z", "_z_older", "_z_dt", "lcp_cache"}
+    assert set(saved) == {"z", "_z_older", "_z_dt", "_z_older_dt", "lcp_cache"}
     b = cg.Projector(grid, rho_max=1.0)
     b.restore(saved)
     saved["z"].values[:] = -1.0  # the state is a copy
