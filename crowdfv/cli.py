@@ -15,7 +15,7 @@ import sys
 __all__ = ["main", "build_parser", "UsageError", "COMMANDS"]
 
 #: subcommand modules, in the order ``crowdfv --help`` lists them
-COMMANDS = ("run", "verify", "compare", "plot", "bench", "validate", "cache")
+COMMANDS = ("run", "verify", "compare", "plot", "bench", "validate", "cache", "sweep")
 
 
 class UsageError(Exception):
