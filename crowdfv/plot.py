@@ -13,6 +13,11 @@ Works on the folder of ``crowdfv run`` (continuum: ``fields.npz``,
   and their difference below);
 - ``exit_flow.png``: persons per second through the exits over time.
 
+On the folder of ``crowdfv sweep`` (``sweep.json``, ``results.csv``) it writes
+``sweep.png`` instead: each metric of ``results.csv`` (a row of panels)
+against each varied key (a column), every run a dot coloured by model and the
+mean over the other keys and the seeds a line.
+
 No pyplot: figures are :class:`matplotlib.figure.Figure` objects, so
 nothing global (backend, open figures) changes.
 """
@@ -25,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["new_figure", "plot_folder", "PlotError", "folder_kind"]
+__all__ = ["new_figure", "plot_folder", "PlotError", "folder_kind", "sweep_figure"]
 
 FV_COLOUR = "tab:blue"
 CA_COLOUR = "tab:orange"
@@ -59,8 +64,10 @@ class _CA:
 
 
 def folder_kind(folder):
-    """``"compare"``, ``"fv"``, ``"ca"`` or ``None``."""
+    """``"sweep"``, ``"compare"``, ``"fv"``, ``"ca"`` or ``None``."""
     d = Path(folder)
+    if (d / "sweep.json").is_file():
+        return "sweep"
     if (d / "comparison.csv").is_file():
         return "compare"
     if (d / "ensemble.csv").is_file():
@@ -363,6 +370,8 @@ def plot_folder(folder, out=None, *, times=None, dpi=110):
     if kind is None:
         raise PlotError(f"{d}: not a crowdfv output folder (no timeseries.csv, ensemble.csv or comparison.csv)")
     out = Path(out) if out is not None else d
+    if kind == "sweep":
+        return [sweep_figure(d, out / "sweep.png", dpi=dpi)]
     fv = ca = table = None
     if kind == "compare":
         from .output import read_timeseries
@@ -382,3 +391,64 @@ def plot_folder(folder, out=None, *, times=None, dpi=110):
     written.append(evacuation(fv, ca, out / "evacuation.png", dpi=dpi, table=table))
     written.append(exit_flow(fv, ca, out / "exit_flow.png", dpi=dpi))
     return written
+
+
+def _number(text):
+    try:
+        v = float(text)
+    except ValueError:
+        return None
+    return v if np.isfinite(v) else None
+
+
+def sweep_figure(folder, path, *, dpi=110):
+    """``sweep.png`` of a ``crowdfv sweep`` folder: each metric against each varied key.
+
+    A key whose values are all numbers gets a numeric axis, any other (shapes,
+    strings) one tick per value, labelled with its TOML text. Rows with
+    ``status = error`` are left out; a metric no run reached is not drawn.
+    """
+    from .sweep import METRICS, read_results
+
+    d = Path(folder)
+    try:
+        sweep = json.loads((d / "sweep.json").read_text(encoding="utf-8"))["sweep"]
+        header, rows = read_results(d / "results.csv")
+    except (OSError, ValueError, KeyError) as err:
+        raise PlotError(f"{d}: not a complete crowdfv sweep folder ({err})") from None
+    rows = [r for r in rows if r.get("status") == "ok"]
+    if not rows:
+        raise PlotError(f"{d / 'results.csv'}: no run with status ok to plot")
+    keys = list(sweep.get("vary", {})) or ["model"]
+    order = {k: (list(sweep["vary"][k]) if k in sweep.get("vary", {}) else list(sweep["model"])) for k in keys}
+    metrics = [m for m in METRICS if any(_number(r[m]) is not None for r in rows)]
+    models = list(sweep["model"])
+    colours = {"fv": FV_COLOUR, "ca": CA_COLOUR}
+    fig = new_figure(figsize=(3.6 * len(keys) + 0.6, 2.3 * len(metrics) + 0.6), constrained_layout=True)
+    axes = fig.subplots(len(metrics), len(keys), squeeze=False, sharex="col")
+    for j, key in enumerate(keys):
+        values = order[key]
+        numeric = key != "model" and all(_number(v) is not None for v in values)
+        pos = {v: (_number(v) if numeric else float(i)) for i, v in enumerate(values)}
+        for i, metric in enumerate(metrics):
+            ax = axes[i, j]
+            for model in models:
+                pts = [(pos[r[key]], _number(r[metric])) for r in rows
+                       if r["model"] == model and r[key] in pos and _number(r[metric]) is not None]
+                if not pts:
+                    continue
+                x, y = np.array(pts).T
+                ax.plot(x, y, "o", ms=3.5, alpha=0.45, color=colours.get(model), label=None)
+                xs = sorted(set(x.tolist()))
+                ax.plot(xs, [y[x == v].mean() for v in xs], "-", lw=1.5, color=colours.get(model), label=model)
+            ax.set_ylabel(metric, fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+            if not numeric:
+                ax.set_xticks([pos[v] for v in values])
+                ax.set_xticklabels([v if len(v) <= 24 else v[:21] + "..." for v in values], rotation=20, ha="right")
+            if i == len(metrics) - 1:
+                ax.set_xlabel(key, fontsize=9)
+        axes[0, j].legend(fontsize=7, loc="best")
+    fig.suptitle(f"{d.name}: {len(rows)} runs, metric against each varied key (dots: runs, lines: means)", fontsize=9)
+    return _save(fig, Path(path), dpi)
