@@ -504,7 +504,7 @@ def _cpu_count():
 
 
 @contextlib.contextmanager
-def open_client(*, workers=None, scheduler=None, timeout=30.0):
+def open_client(*, workers=None, scheduler=None, timeout=10.0):
     """A :class:`distributed.Client` and a description of its cluster, as a context.
 
     ``scheduler``: the address of a running scheduler (``tcp://HOST:8786``), used as it
@@ -545,6 +545,9 @@ def stream(client, fn, tasks, *, keys, retries=DEFAULT_RETRIES):
             i = index[fut.key]
             if fut.status == "finished":
                 yield i, fut.result(), None
+            elif fut.status == "cancelled":
+                raise SweepError(f"task {fut.key}: cancelled by the cluster (lost the scheduler?); the rows so far "
+                                 "are kept, complete them with --resume")
             else:
                 exc = fut.exception()
                 yield i, None, _one_line(f"{type(exc).__name__}: {exc}")
@@ -609,7 +612,8 @@ def run_sweep(study: Study, out_dir, *, workers=None, scheduler=None, resume=Fal
         if not sweep_path.is_file():
             raise SweepError(f"{sweep_path}: no sweep to resume (run without --resume first)")
         try:
-            before = json.loads(sweep_path.read_text(encoding="utf-8"))["sweep"]
+            before_record = json.loads(sweep_path.read_text(encoding="utf-8"))
+            before = before_record["sweep"]
         except (OSError, ValueError, KeyError) as err:
             raise SweepError(f"{sweep_path}: not a crowdfv sweep ({err})") from None
         if before != resolved:
@@ -630,50 +634,50 @@ def run_sweep(study: Study, out_dir, *, workers=None, scheduler=None, resume=Fal
     todo = [r for r in study.runs if r.case not in kept]
     t0 = time.perf_counter()
     digest = hashlib.sha256(json.dumps(resolved, sort_keys=True).encode()).hexdigest()[:12]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    results = _Results(results_path, study.columns, kept.values())
     ran = 0
-    try:
-        with contextlib.ExitStack() as stack:
-            cluster = {"kind": "none", "workers": 0}
-            if todo:
-                client, cluster = stack.enter_context(open_client(
-                    workers=min(workers or _cpu_count(), len(todo)) if scheduler is None else None,
-                    scheduler=scheduler))
-            with atomic_open(sweep_path) as fh:
-                json.dump({"sweep": resolved, "versions": _versions(), "cluster": cluster}, fh, indent=2)
-                fh.write("\n")
-            if not todo:
-                pass
-            else:
-                bar = None
-                if progress:
-                    from tqdm import tqdm
+    with contextlib.ExitStack() as stack:
+        cluster = {"kind": "none", "workers": 0}
+        if todo:  # connect first: a cluster that cannot start leaves the folder as it was
+            client, cluster = stack.enter_context(open_client(
+                workers=min(workers or _cpu_count(), len(todo)) if scheduler is None else None,
+                scheduler=scheduler))
+        out_dir.mkdir(parents=True, exist_ok=True)
+        record = {"sweep": resolved, "versions": _versions(), "cluster": cluster, "earlier": []}
+        if resume:
+            record["earlier"] = before_record.get("earlier", []) + [
+                {k: before_record.get(k) for k in ("versions", "cluster")}]
+        with atomic_open(sweep_path) as fh:
+            json.dump(record, fh, indent=2)
+            fh.write("\n")
+        results = _Results(results_path, study.columns, kept.values())
+        stack.callback(results.close)
+        if todo:
+            bar = None
+            if progress:
+                from tqdm import tqdm
 
-                    bar = stack.enter_context(tqdm(total=len(study.runs), initial=len(kept), unit="run",
-                                                   desc="sweep", disable=None, leave=False))
-                cases_dir = (out_dir / CASES_NAME).resolve()
-                tasks = [payload(study, r, keep_dir=cases_dir / r.case if keep_fields else None) for r in todo]
-                keys = [_task_key(digest, r) for r in todo]
-                for i, res, exc in stream(client, run_case, tasks, keys=keys, retries=retries):
-                    run = todo[i]
-                    if exc is not None:
-                        row = _row(study, run, "error", None, exc)
-                    elif res["status"] != "ok":
-                        row = _row(study, run, "error", None, res["error"])
-                    else:
-                        folder = out_dir / CASES_NAME / run.case
-                        for name in SHIPPED:  # the case folder is complete before its row is written
-                            atomic_write(folder / name, lambda tmp, b=res["files"][name]: Path(tmp).write_bytes(b))
-                        row = _row(study, run, "ok", row_from_outputs(*(res["files"][n] for n in SHIPPED)), "")
-                    results.append(row)
-                    kept[run.case] = row
-                    ran += 1
-                    if bar is not None:
-                        bar.update(1)
+                bar = stack.enter_context(tqdm(total=len(study.runs), initial=len(kept), unit="run",
+                                               desc="sweep", disable=None, leave=False))
+            cases_dir = (out_dir / CASES_NAME).resolve()
+            tasks = [payload(study, r, keep_dir=cases_dir / r.case if keep_fields else None) for r in todo]
+            keys = [_task_key(digest, r) for r in todo]
+            for i, res, exc in stream(client, run_case, tasks, keys=keys, retries=retries):
+                run = todo[i]
+                if exc is not None:
+                    row = _row(study, run, "error", None, exc)
+                elif res["status"] != "ok":
+                    row = _row(study, run, "error", None, res["error"])
+                else:
+                    folder = out_dir / CASES_NAME / run.case
+                    for name in SHIPPED:  # the case folder is complete before its row is written
+                        atomic_write(folder / name, lambda tmp, b=res["files"][name]: Path(tmp).write_bytes(b))
+                    row = _row(study, run, "ok", row_from_outputs(*(res["files"][n] for n in SHIPPED)), "")
+                results.append(row)
+                kept[run.case] = row
+                ran += 1
+                if bar is not None:
+                    bar.update(1)
         rows = [kept[r.case] for r in study.runs]
         results.rewrite(rows)
-    finally:
-        results.close()
     return SweepResult(rows=rows, ran=ran, cluster=cluster, wall_seconds=time.perf_counter() - t0,
                        out_dir=out_dir)

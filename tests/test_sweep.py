@@ -235,7 +235,7 @@ def test_scheduler_and_workers_started_here_and_a_worker_killed_mid_run(tmp_path
     dask = [sys.executable, "-m", "dask"]
     with contextlib.ExitStack() as stack:
         stack.enter_context(_group([*dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                    "--scheduler-file", str(sched_file)]))
+                                    "--scheduler-file", str(sched_file)], log=tmp_path / "scheduler.log"))
         _wait_for(lambda: sched_file.is_file() and "address" in sched_file.read_text(), timeout=TIMEOUT,
                   what="the scheduler")
         address = json.loads(sched_file.read_text())["address"]

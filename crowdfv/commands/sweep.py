@@ -54,8 +54,8 @@ def main(args) -> int:
     except sw.SweepError as err:
         raise UsageError(f"{prog}: {err}") from None
     except OSError as err:
-        if args.scheduler is not None and isinstance(err, (TimeoutError, ConnectionError)) or "connect" in str(err):
-            raise UsageError(f"{prog}: --scheduler {args.scheduler}: cannot connect ({err})") from None
+        if args.scheduler is not None:  # the client could not reach the scheduler
+            raise UsageError(f"{prog}: --scheduler {args.scheduler}: {' '.join(str(err).split())}") from None
         raise
     if not args.quiet:
         errors = sum(r["status"] == "error" for r in res.rows)
