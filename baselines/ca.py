@@ -835,8 +835,14 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
     return result
 
 
+def _ensemble_run(task):
+    """One run of :func:`run_ensemble`: ``task = (scene, out_dir, seed)`` (a picklable task for ``map_runs``)."""
+    scene, out_dir, seed = task
+    return run_ca(scene, out_dir=out_dir, seed=seed, keep_frames=False)
+
+
 def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
-                 progress: bool = False, handlers=()) -> EnsembleResult:
+                 progress: bool = False, handlers=(), map_runs=None) -> EnsembleResult:
     """``runs`` independent runs with seeds ``seed, seed + 1, ...`` (default from ``ca.seed``).
 
     Writes each run into ``out_dir/run-XXX/`` (as :func:`run_ca`), and in
@@ -852,6 +858,13 @@ def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
 
     ``handlers`` (see :func:`run_ca`) follow the first run only.
 
+    ``map_runs(fn, tasks)``, when given, runs the runs instead of the serial
+    loop and returns their results in the order of ``tasks`` (e.g.
+    :func:`crowdfv.sweep.ordered_map` on a Dask cluster whose workers can write
+    ``out_dir``); it shows its own progress, and takes no ``handlers``. The
+    runs and files are the same as the serial loop's (an interrupt then
+    writes no ensemble files).
+
     Run ``k`` is reproduced on its own by ``--set ca.seed=<seed + k>``. On
     ``KeyboardInterrupt`` the files are written for the runs completed so
     far (``"interrupted": true``) and the interrupt is re-raised.
@@ -866,8 +879,12 @@ def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
     wall0 = time.perf_counter()
     seeds = [base + r for r in range(runs)]
     results = []
-    it = range(runs)
-    if progress:
+    if map_runs is not None:
+        if handlers:
+            raise ValueError("handlers follow a run in this process; they cannot be combined with map_runs")
+        results = list(map_runs(_ensemble_run, [(scene, out_dir / f"run-{r:03d}", seeds[r]) for r in range(runs)]))
+    it = range(runs) if map_runs is None else ()
+    if progress and map_runs is None:
         from tqdm import tqdm
 
         it = tqdm(it, unit="run", desc="ca ensemble", leave=False, delay=2.0, disable=None)

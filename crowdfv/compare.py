@@ -191,12 +191,13 @@ def _difference_stats(table, m0):
 
 
 def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_handlers=(), progress=False,
-                   ensemble_handlers=()):
+                   ensemble_handlers=(), map_runs=None):
     """Run both models on ``scene`` and write ``out_dir/{fv,ca}/``, ``comparison.csv`` and ``.json``.
 
     ``fv_handlers`` go to the continuum run, ``ca_handlers`` to the (first)
     automaton run; each object of ``ensemble_handlers`` gets
     ``ensemble(t, mean, std)`` after an ensemble of ``runs > 1``.
+    ``map_runs`` runs the ensemble's runs (see :func:`baselines.ca.run_ensemble`).
     """
     import time
 
@@ -211,7 +212,8 @@ def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_han
     t_fv_wall = time.perf_counter() - t0
     t1 = time.perf_counter()
     if runs > 1:
-        ens = ca_mod.run_ensemble(scene, runs=runs, out_dir=out / "ca", progress=progress, handlers=ca_handlers)
+        ens = ca_mod.run_ensemble(scene, runs=runs, out_dir=out / "ca", progress=progress, handlers=ca_handlers,
+                                  map_runs=map_runs)
         ca_runs = ens.runs
         for h in ensemble_handlers:
             h.ensemble(ens.t, ens.mean_evacuated, ens.std_evacuated)

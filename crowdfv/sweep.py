@@ -65,7 +65,7 @@ from .scene import SceneError, apply_overrides, parse_scene
 __all__ = [
     "MODELS", "MODES", "METRICS", "FIXED_COLUMNS", "Run", "Study", "SweepError", "SweepResult",
     "load_study", "parse_study", "combinations", "toml_value", "run_case", "row_from_outputs",
-    "row_from_folder", "open_client", "stream", "run_sweep", "read_results",
+    "row_from_folder", "open_client", "stream", "ordered_map", "run_sweep", "read_results",
 ]
 
 #: models a study may name (``model``): the continuum model and the automaton
@@ -555,6 +555,43 @@ def stream(client, fn, tasks, *, keys, retries=DEFAULT_RETRIES):
     finally:
         for f in futures:
             f.release()
+
+
+def ordered_map(fn, items, *, workers=None, scheduler=None, progress=False, desc="runs", retries=DEFAULT_RETRIES):
+    """``[fn(item) for item in items]`` on a Dask cluster (see :func:`open_client`), in the order of ``items``.
+
+    The engine of the commands' ``--workers``: ``functools.partial(ordered_map, workers=N)``
+    is a ``map_runs`` of :func:`baselines.ca.run_ensemble`. Each task has its own key
+    (runs that differ only by a seed are not merged); an exception a task still raises
+    after ``retries`` retries is raised here (the other tasks are cancelled).
+    """
+    import uuid
+
+    from distributed import as_completed
+
+    items = list(items)
+    if not items:
+        return []
+    tag = uuid.uuid4().hex[:12]
+    name = getattr(fn, "__name__", "task")
+    out = [None] * len(items)
+    with contextlib.ExitStack() as stack:
+        client, _ = stack.enter_context(open_client(
+            workers=min(workers or _cpu_count(), len(items)) if scheduler is None else None, scheduler=scheduler))
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = stack.enter_context(tqdm(total=len(items), unit="run", desc=desc, disable=None, leave=False))
+        futures = [client.submit(fn, item, key=f"crowdfv-{name}-{tag}-{i}", retries=retries, pure=False)
+                   for i, item in enumerate(items)]
+        index = {f.key: i for i, f in enumerate(futures)}
+        for fut in as_completed(futures):
+            out[index[fut.key]] = fut.result()  # raises the task's exception
+            fut.release()
+            if bar is not None:
+                bar.update(1)
+    return out
 
 
 def _versions():

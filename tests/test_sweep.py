@@ -298,3 +298,48 @@ def test_resume_after_the_client_is_killed(tmp_path):
     # rows with the same values in the same stable order, and the raw lines differ only in wall_seconds
     with open(out / "results.csv", newline="") as fh:
         assert len(list(csv.reader(fh))) == 13
+
+
+def _run_cli(*args, timeout=TIMEOUT):
+    with _group([sys.executable, "-m", "crowdfv", *map(str, args)]) as proc:
+        _, err = proc.communicate(timeout=timeout)
+    return proc.returncode, err
+
+
+@pytest.mark.parametrize("command", ["run", "compare"])
+def test_ensembles_on_workers_give_the_serial_numbers(tmp_path, command):
+    """``--runs 4 --workers 2`` (a LocalCluster) writes what ``--workers 1`` (the serial loop) writes."""
+    extra = ["--model", "ca"] if command == "run" else []
+    sub = "" if command == "run" else "ca"
+    outs = {}
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        args = [command, ROOM, "--out", out, *extra, "--runs", "4", "--workers", workers,
+                "--set", "domain.cell=0.25", "--set", "run.t_end=20", "--quiet"]
+        if workers == 1:  # the serial loop, in this process
+            assert cli.main(list(map(str, args))) == 0
+        else:
+            status, err = _run_cli(*args)
+            assert status == 0, err
+        outs[workers] = out / sub
+    for name in ("ensemble.csv", "ensemble_times.csv", *(f"run-{r:03d}/timeseries.csv" for r in range(4))):
+        assert (outs[1] / name).read_bytes() == (outs[2] / name).read_bytes(), name
+    s1, s2 = (json.loads((o / "summary.json").read_text()) for o in outs.values())
+    assert {k: v for k, v in s1.items() if k != "wall_seconds"} == {k: v for k, v in s2.items() if k != "wall_seconds"}
+    if command == "compare":
+        assert (tmp_path / "w1" / "comparison.csv").read_bytes() == (tmp_path / "w2" / "comparison.csv").read_bytes()
+
+
+@pytest.mark.parametrize("args", [
+    ["run", str(ROOM), "--out", "x", "--workers", "2"],
+    ["run", str(ROOM), "--out", "x", "--model", "ca", "--runs", "2", "--workers", "2", "--record", "x.rrd"],
+    ["compare", str(ROOM), "--out", "x", "--workers", "2"],
+    ["run", str(ROOM), "--out", "x", "--workers", "0"],
+    ["sweep", "s.toml", "--out", "x", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"],
+])
+def test_workers_flag_errors(tmp_path, capsys, monkeypatch, args):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--workers" in err
+    assert not (tmp_path / "x").exists()

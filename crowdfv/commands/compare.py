@@ -7,7 +7,9 @@ import time
 from pathlib import Path
 
 from ..cli import positive_int
+from ..cli import UsageError
 from .run import add_record_arguments, check_record_arguments, open_recording, report_recording
+from .sweep import add_workers_argument, local_map
 
 
 def add_parser(sub):
@@ -22,6 +24,7 @@ def add_parser(sub):
                    help="override a scene key with a TOML value, e.g. --set domain.cell=0.05 (repeatable)")
     c.add_argument("--runs", type=positive_int, default=1,
                    help="independent automaton runs (an ensemble: mean and spread; default 1)")
+    add_workers_argument(c, "the automaton runs of --runs N")
     c.add_argument("--quiet", action="store_true", help="no progress bar, no final message")
     add_record_arguments(c)
     return c
@@ -32,6 +35,14 @@ def main(args) -> int:
 
     prog = "crowdfv compare"
     check_record_arguments(args, prog)
+    map_runs = None
+    if args.workers > 1:
+        if args.runs == 1:
+            raise UsageError(f"{prog}: --workers runs the automaton runs of --runs N in parallel; add --runs N")
+        if args.record is not None:
+            raise UsageError(f"{prog}: --record follows the first automaton run in this process; it cannot be "
+                             "combined with --workers")
+        map_runs = local_map(args.workers, progress=not args.quiet, prog=prog, desc="ca ensemble")
     scene, notes = compare_scene(args.scene, args.overrides)
     check_record_arguments(args, prog, scene)
     progress = not args.quiet
@@ -46,7 +57,8 @@ def main(args) -> int:
             fv_h = [FVRecorder(recording.stream, every=args.record_every)]
             ca_h = [CARecorder(recording.stream, every=args.record_every, grid=build_grid(scene))]
         res = run_comparison(scene, out_dir=args.out, runs=args.runs, notes=notes, fv_handlers=fv_h,
-                             ca_handlers=ca_h, ensemble_handlers=ca_h if args.runs > 1 else (), progress=progress)
+                             ca_handlers=ca_h, ensemble_handlers=ca_h if args.runs > 1 else (), progress=progress,
+                             map_runs=map_runs)
     if not args.quiet:
         s = res.summary
         tf, tc = s["evacuation_times"]["fv"], s["ca_ensemble"]["evacuation_times"]

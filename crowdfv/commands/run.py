@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cli import UsageError, positive_float, positive_int
+from .sweep import add_workers_argument, local_map
 
 
 def add_parser(sub):
@@ -21,6 +22,7 @@ def add_parser(sub):
     r.add_argument("--model", choices=("fv", "ca"), default="fv",
                    help="fv: the continuum model (default); ca: the floor-field cellular automaton")
     r.add_argument("--runs", type=positive_int, default=1, help="independent CA runs (ensemble); --model ca only")
+    add_workers_argument(r, "the runs of --runs N")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no final message")
     r.add_argument("--resume", action="store_true",
                    help="continue a killed or interrupted run from OUT/checkpoint.pkl (same scene and --set)")
@@ -120,6 +122,14 @@ def main(args) -> int:
     if args.resume and args.model == "ca":
         raise UsageError("crowdfv run: --resume is for the continuum model (a CA run is cheap to redo)")
     check_record_arguments(args, "crowdfv run")
+    map_runs = None
+    if args.workers > 1:
+        if args.runs == 1:
+            raise UsageError("crowdfv run: --workers runs the runs of --runs N in parallel; one run is one process")
+        if args.record is not None:
+            raise UsageError("crowdfv run: --record follows the first run in this process; it cannot be combined "
+                             "with --workers")
+        map_runs = local_map(args.workers, progress=not args.quiet, prog="crowdfv run", desc="ca ensemble")
     if args.record is not None and args.resume:
         raise UsageError("crowdfv run: --record cannot be combined with --resume (a recording starts at t = 0)")
     scene = load_scene(args.scene, overrides=args.overrides)
@@ -137,7 +147,8 @@ def main(args) -> int:
 
                 recorders = [CARecorder(recording.stream, every=args.record_every)]
             if args.runs > 1:
-                ens = ca.run_ensemble(scene, runs=args.runs, out_dir=args.out, progress=progress, handlers=recorders)
+                ens = ca.run_ensemble(scene, runs=args.runs, out_dir=args.out, progress=progress, handlers=recorders,
+                                      map_runs=map_runs)
                 for r in recorders:
                     r.ensemble(ens.t, ens.mean_evacuated, ens.std_evacuated)
             else:

@@ -34,6 +34,26 @@ def add_parser(sub):
     return s
 
 
+def add_workers_argument(parser, what):
+    """``--workers N`` of the commands whose loops run on the sweep engine (``run``, ``compare``)."""
+    parser.add_argument("--workers", type=positive_int, default=1,
+                        help=f"worker processes for {what} (a local Dask cluster, one thread each; default 1: "
+                             "in this process, as without Dask); the results are the same")
+
+
+def local_map(workers, *, progress, prog, desc="runs"):
+    """The ``map_runs`` of ``--workers N``: :func:`crowdfv.sweep.ordered_map` on N local processes."""
+    import functools
+
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise UsageError(f"{prog}: --workers needs dask[distributed]: pip install 'crowdfv[sweep]'") from None
+    from ..sweep import ordered_map
+
+    return functools.partial(ordered_map, workers=workers, progress=progress, desc=desc)
+
+
 def main(args) -> int:
     from .. import sweep as sw
 
