@@ -21,9 +21,9 @@ exactly what ``crowdfv run`` runs into a temporary folder, and sends back the
 ``OUT/cases/<case>/`` and appends the run's row to ``OUT/results.csv``.
 
 ``OUT/results.csv`` is appended one row at a time as runs finish (in
-completion order, each row one ``write`` of a whole line, flushed and
-fsynced, after its case folder is complete); once every run has a row the
-file is rewritten atomically in the stable order. ``--resume`` keeps the
+completion order, each row one ``write`` of a whole line, so a killed client
+leaves whole rows, after its case folder is complete); once every run has a
+row the file is rewritten atomically in the stable order. ``--resume`` keeps the
 complete rows already there, runs only the missing ones and ends with the
 same sorted file. A run that fails (a scene error of the combination, a
 solver error) is a row with ``status = error`` and its one-line message; an
@@ -459,8 +459,31 @@ def read_results(path) -> tuple[list[str], list[dict]]:
     return header, [dict(zip(header, r)) for r in rows[1:] if len(r) == len(header)]
 
 
+def _write_file(path, data: bytes):
+    """Write ``data`` to a temporary file beside ``path``, then rename it onto ``path``.
+
+    A kill never leaves a half-written file. There is no fsync (it costs more than the
+    rest of a row's handling): a crash of the machine itself may lose recent files, which
+    ``--resume`` notices (a row whose case folder is incomplete is run again).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
 class _Results:
-    """``results.csv``: rows appended one ``write`` each (``O_APPEND``), flushed and fsynced."""
+    """``results.csv``: rows appended one ``write`` each (``O_APPEND``: flushed to the system at once)."""
 
     def __init__(self, path, columns, rows=()):
         from .output import atomic_open
@@ -474,8 +497,9 @@ class _Results:
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
 
     def append(self, row):
-        os.write(self._fd, _csv_line(self.columns, row))
-        os.fsync(self._fd)
+        line = _csv_line(self.columns, row)
+        if os.write(self._fd, line) != len(line):  # pragma: no cover - a full disk
+            raise OSError(f"{self.path}: short write")
 
     def close(self):
         if self._fd is not None:
@@ -612,13 +636,20 @@ def _versions():
 # ----------------------------------------------------------------------------
 @dataclass
 class SweepResult:
-    """What :func:`run_sweep` did: the rows (stable order), how many ran now, the cluster."""
+    """What :func:`run_sweep` did: the rows (stable order), how many ran now, the cluster.
+
+    ``start_seconds``: starting (or connecting to) the cluster; ``client_seconds``: the
+    client's handling of the results (files, rows), summed over the runs.
+    """
 
     rows: list
     ran: int
     cluster: dict
     wall_seconds: float
     out_dir: Path
+    start_seconds: float = 0.0
+    client_seconds: float = 0.0
+    row_seconds: list = field(default_factory=list)  # when each row of this session arrived (from the start)
 
 
 def _task_key(study_digest, run):
@@ -639,7 +670,7 @@ def run_sweep(study: Study, out_dir, *, workers=None, scheduler=None, resume=Fal
     Raises :class:`SweepError` when ``out_dir`` already holds results and
     ``resume`` is false, or holds another sweep.
     """
-    from .output import atomic_open, atomic_write
+    from .output import atomic_open
 
     out_dir = Path(out_dir)
     results_path, sweep_path = out_dir / RESULTS_NAME, out_dir / SWEEP_NAME
@@ -663,7 +694,9 @@ def run_sweep(study: Study, out_dir, *, workers=None, scheduler=None, resume=Fal
                 raise SweepError(f"{results_path}: the columns differ from the study's")
             cases = {r.case for r in study.runs}
             for row in rows:
-                if row["case"] in cases and row["case"] not in kept:
+                folder = out_dir / CASES_NAME / row["case"]
+                complete = row.get("status") != "ok" or all((folder / n).is_file() for n in SHIPPED)
+                if row["case"] in cases and row["case"] not in kept and complete:
                     kept[row["case"]] = row
     elif results_path.exists() or sweep_path.exists():
         raise SweepError(f"{out_dir}: holds a sweep already; add --resume to complete it, or use another --out")
@@ -672,12 +705,15 @@ def run_sweep(study: Study, out_dir, *, workers=None, scheduler=None, resume=Fal
     t0 = time.perf_counter()
     digest = hashlib.sha256(json.dumps(resolved, sort_keys=True).encode()).hexdigest()[:12]
     ran = 0
+    handling = 0.0
+    arrived = []
     with contextlib.ExitStack() as stack:
         cluster = {"kind": "none", "workers": 0}
         if todo:  # connect first: a cluster that cannot start leaves the folder as it was
             client, cluster = stack.enter_context(open_client(
                 workers=min(workers or _cpu_count(), len(todo)) if scheduler is None else None,
                 scheduler=scheduler))
+        start = time.perf_counter() - t0
         out_dir.mkdir(parents=True, exist_ok=True)
         record = {"sweep": resolved, "versions": _versions(), "cluster": cluster, "earlier": []}
         if resume:
@@ -699,6 +735,7 @@ def run_sweep(study: Study, out_dir, *, workers=None, scheduler=None, resume=Fal
             tasks = [payload(study, r, keep_dir=cases_dir / r.case if keep_fields else None) for r in todo]
             keys = [_task_key(digest, r) for r in todo]
             for i, res, exc in stream(client, run_case, tasks, keys=keys, retries=retries):
+                t_row = time.perf_counter()
                 run = todo[i]
                 if exc is not None:
                     row = _row(study, run, "error", None, exc)
@@ -707,14 +744,17 @@ def run_sweep(study: Study, out_dir, *, workers=None, scheduler=None, resume=Fal
                 else:
                     folder = out_dir / CASES_NAME / run.case
                     for name in SHIPPED:  # the case folder is complete before its row is written
-                        atomic_write(folder / name, lambda tmp, b=res["files"][name]: Path(tmp).write_bytes(b))
+                        _write_file(folder / name, res["files"][name])
                     row = _row(study, run, "ok", row_from_outputs(*(res["files"][n] for n in SHIPPED)), "")
                 results.append(row)
                 kept[run.case] = row
                 ran += 1
+                handling += time.perf_counter() - t_row
+                arrived.append(t_row - t0)
                 if bar is not None:
                     bar.update(1)
         rows = [kept[r.case] for r in study.runs]
         results.rewrite(rows)
     return SweepResult(rows=rows, ran=ran, cluster=cluster, wall_seconds=time.perf_counter() - t0,
-                       out_dir=out_dir)
+                       out_dir=out_dir, start_seconds=start, client_seconds=handling,
+                       row_seconds=arrived)

@@ -283,11 +283,18 @@ def test_resume_after_the_client_is_killed(tmp_path):
         client.wait(timeout=TIMEOUT)
     kept = _rows_written(out / "results.csv")
     assert 2 <= kept < 12, f"{kept} rows before the kill"
+    # a row whose case folder lost a file (a crash of the machine) is run again
+    first = read_results(out / "results.csv")[1][0]["case"]
+    (out / "cases" / first / "summary.json").unlink()
     status, err = _sweep(study, "--out", out, "--workers", "2", *sets, "--resume")
     assert status == 0, err
-    assert f"({12 - kept} run now" in err and f"{kept} kept" in err
-    status, err = _sweep(study, "--out", tmp_path / "ref", "--workers", "2", *sets, "--quiet")
+    assert f"({12 - kept + 1} run now" in err and f"{kept - 1} kept" in err
+    status, err = _sweep(study, "--out", tmp_path / "ref", "--workers", "2", *sets, "--quiet", "--keep-fields")
     assert status == 0, err
+    for case in ("0000-fv", "0000-ca-s01"):  # --keep-fields: the workers wrote the fields beside the shipped files
+        names = sorted(p.name for p in (tmp_path / "ref" / "cases" / case).iterdir())
+        assert names == (["fields.npz", "fronts.npz"] if case.endswith("fv") else ["agents.npz"]) + \
+            ["summary.json", "timeseries.csv"]
     h1, resumed = read_results(out / "results.csv")
     h2, reference = read_results(tmp_path / "ref" / "results.csv")
     assert h1 == h2 and _without_wall(resumed) == _without_wall(reference)

@@ -10,13 +10,14 @@ from ..cli import positive_int
 
 def add_parser(sub):
     b = sub.add_parser("bench", help="benchmarks that print a table")
-    b.add_argument("which", choices=("step", "accuracy", "memory", "longrun", "perf"),
+    b.add_argument("which", choices=("step", "accuracy", "memory", "longrun", "perf", "sweep"),
                    help="step: one congested step, crowdfv's solver vs a naive one; "
                         "accuracy: error vs wall time for scheme x resolution x cfl (CSV + PNG); "
                         "memory: setup, step cost and peak RSS of the hall at --n x --n cells; "
                         "longrun: mass drift and rho_max excess over --steps steps (default 10 for step, "
                         "use --steps 10000); perf: per-step costs on the hall against a plain upwind step "
-                        "at --sizes")
+                        "at --sizes; sweep: the sweep engine's wall time with 1 and 2 workers on 16 runs of a few "
+                        "seconds, and its overhead per run (--quick: 4 short runs)")
     b.add_argument("--n", type=positive_int, default=300, help="step: cells across the hall (default 300)")
     b.add_argument("--steps", type=positive_int, default=10, help="step: timed steps (default 10)")
     b.add_argument("--out", type=Path, default=Path("results/accuracy"),
@@ -44,6 +45,20 @@ def main(args) -> int:
         from ..bench import bench_longrun
 
         bench_longrun(steps=args.steps)
+        return 0
+    if args.which == "sweep":
+        from ..cli import UsageError
+
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise UsageError("crowdfv bench sweep: needs dask[distributed]: pip install 'crowdfv[sweep]'") from None
+        from ..sweep_bench import bench_sweep
+
+        if args.quick:
+            bench_sweep(runs=4, cell=0.25, t_end=5.0, noop=4)
+        else:
+            bench_sweep()
         return 0
     if args.which == "memory":
         from ..bench import bench_memory
