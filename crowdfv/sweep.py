@@ -263,6 +263,13 @@ def parse_study(data: dict, *, source: str = "<dict>", base_dir=".", overrides=(
     vary = data.get("vary", {})
     if not isinstance(vary, dict):
         fail("vary", "expected a table [vary] of --set keys and lists of values")
+    flat = {}
+    for key, vals in vary.items():  # crowd.speed = [...] without quotes is the table crowd = {speed = [...]}
+        if isinstance(vals, dict):
+            flat.update({f"{key}.{sub}": v for sub, v in vals.items()})
+        else:
+            flat[key] = vals
+    vary = flat
     sweep = data.get("sweep", {})
     if not isinstance(sweep, dict):
         fail("sweep", "expected a table [sweep]")
@@ -345,7 +352,8 @@ def run_case(task: dict) -> dict:
     scene file's text and its name, the name used in messages and summaries),
     ``overrides`` (``--set`` items), ``model`` (``"fv"``: :func:`crowdfv.simulation.simulate`,
     ``"ca"``: :func:`baselines.ca.run_ca`, as ``crowdfv run`` runs them),
-    ``files`` (a ``domain.map`` image by content) and ``keep_dir`` (a folder the
+    ``files`` (a ``domain.map`` image by content: the worker runs on a temporary
+    copy, and the summary names the client's file) and ``keep_dir`` (a folder the
     worker can write: all the run's outputs are also copied there). The run
     writes into a temporary folder; ``files`` holds the bytes of
     ``timeseries.csv`` and ``summary.json``. A scene error or a solver error is
@@ -360,7 +368,10 @@ def run_case(task: dict) -> dict:
         try:
             data = apply_overrides(tomllib.loads(task["scene_text"]), task["overrides"], source=source)
             scene = parse_scene(data, source=source)
-            if scene.domain.map is not None:
+            client_map = None
+            if scene.domain.map is not None:  # as load_scene resolves it on the client
+                raw = Path(scene.domain.map)
+                client_map = str(raw if raw.is_absolute() else Path(source).parent / raw)
                 name, content = task["files"]["map"]
                 (tmp / "map").mkdir()
                 (tmp / "map" / name).write_bytes(content)
@@ -379,6 +390,10 @@ def run_case(task: dict) -> dict:
         except SolverError as err:
             return {"status": "error", "error": _one_line(f"solver: {err}"), "files": {}}
         files = {name: (out / name).read_bytes() for name in SHIPPED}
+        if client_map is not None:  # the summary names the map as the client knows it, not this temporary copy
+            summary = json.loads(files["summary.json"])
+            summary["parameters"]["domain"]["map"] = client_map
+            files["summary.json"] = (json.dumps(summary, indent=2) + "\n").encode("utf-8")
         if task.get("keep_dir"):
             keep = Path(task["keep_dir"])
             keep.mkdir(parents=True, exist_ok=True)

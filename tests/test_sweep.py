@@ -209,6 +209,9 @@ def test_zip_and_a_bad_common_set(tmp_path):
     s = load_study(study)
     assert [r.case for r in s.runs] == ["0000-fv", "0001-fv"]
     assert [r.overrides for r in s.runs] == [("crowd.speed=1.0", "run.cfl=0.5"), ("crowd.speed=1.3", "run.cfl=1.0")]
+    bare = tmp_path / "bare.toml"  # dotted keys without quotes: the same study
+    bare.write_text(study.read_text().replace('"crowd.speed"', "crowd.speed").replace('"run.cfl"', "run.cfl"))
+    assert [r.overrides for r in load_study(bare).runs] == [r.overrides for r in s.runs]
     with pytest.raises(SceneError) as err:
         load_study(study, overrides=["run.cfll=0.5"])
     assert err.value.key == "run.cfll"
@@ -350,3 +353,34 @@ def test_workers_flag_errors(tmp_path, capsys, monkeypatch, args):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--workers" in err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_floor_plan_travels_by_content(tmp_path, monkeypatch):
+    """A ``domain.map`` PNG goes to the worker as bytes: the task runs with the file gone from the disk."""
+    import numpy as np
+    from PIL import Image
+
+    from crowdfv.sweep import payload, row_from_outputs, run_case
+
+    plan = np.full((20, 40, 3), 255, np.uint8)
+    plan[8:12, 39] = (255, 0, 0)  # the exit
+    Image.fromarray(plan).save(tmp_path / "plan.png")
+    (tmp_path / "scene.toml").write_text('[domain]\nbounds = [0.0, 0.0, 4.0, 2.0]\ncell = 0.2\nmap = "plan.png"\n'
+                                         '[[crowd.group]]\nrect = [0.0, 0.0, 2.0, 2.0]\ndensity = 0.5\n'
+                                         '[run]\nt_end = 3.0\n')
+    (tmp_path / "study.toml").write_text('scene = "scene.toml"\n[vary]\ncrowd.speed = [2.0]\n')
+    monkeypatch.chdir(tmp_path)
+    study = load_study("study.toml")
+    task = payload(study, study.runs[0])
+    assert cli.main(["run", "scene.toml", "--out", "plain", "--set", "crowd.speed=2.0", "--quiet"]) == 0
+    (tmp_path / "plan.png").rename(tmp_path / "elsewhere.png")
+    res = run_case(task)
+    assert res["status"] == "ok", res["error"]
+    plain = row_from_folder(tmp_path / "plain")
+    got = row_from_outputs(res["files"]["timeseries.csv"], res["files"]["summary.json"])
+    assert {k: v for k, v in got.items() if k != "wall_seconds"} == {k: v for k, v in plain.items()
+                                                                      if k != "wall_seconds"}
+    assert res["files"]["timeseries.csv"] == (tmp_path / "plain" / "timeseries.csv").read_bytes()
+    summary = json.loads(res["files"]["summary.json"])
+    assert summary["parameters"] == json.loads((tmp_path / "plain" / "summary.json").read_text())["parameters"]
+    assert float(got["evacuated"]) > 0
