@@ -10,6 +10,7 @@ and how to combine them::
     [sweep]
     mode = "product"                     # or "zip" (all lists of one length)
     seeds = 10                           # automaton runs per case: ca.seed = 0 .. seeds-1
+                                         # (without seeds: one run with the scene's ca.seed)
 
 :func:`load_study` validates it and expands it into :class:`Run` s in a stable
 order (combination, then model as listed, then seed). :func:`run_sweep` runs
@@ -318,13 +319,17 @@ def parse_study(data: dict, *, source: str = "<dict>", base_dir=".", overrides=(
     seed_width = max(2, len(str(seeds - 1)))
     runs = []
     base = tomllib.loads(scene_text)
+    seeded = "seeds" in sweep  # without it an automaton run keeps the scene's (or the varied) ca.seed
     for c, combo in enumerate(combos):
         varied = [f"{k}={v}" for k, v in zip(keys, combo)]
         for model in models:
-            for seed in (range(seeds) if model == "ca" else [None]):
+            for seed in (range(seeds) if model == "ca" and seeded else [None]):
                 sets = [*overrides, *varied] + ([f"ca.seed={seed}"] if seed is not None else [])
                 case = f"{c:0{width}d}-{model}" + (f"-s{seed:0{seed_width}d}" if seed is not None else "")
-                apply_overrides(base, sets, source=str(scene_path))  # a bad key fails here, before any run
+                data = apply_overrides(base, sets, source=str(scene_path))  # a bad key fails here, before any run
+                if model == "ca" and seed is None:  # the seed column shows the seed the run will use
+                    s = data.get("ca", {}).get("seed", scene.ca.seed) if isinstance(data.get("ca"), dict) else None
+                    seed = s if isinstance(s, int) and not isinstance(s, bool) else None
                 runs.append(Run(index=len(runs), case=case, model=model, seed=seed, values=tuple(combo),
                                 overrides=tuple(sets)))
     return Study(source=source, scene_source=str(scene_path), scene_text=scene_text, models=tuple(models),

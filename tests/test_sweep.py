@@ -212,6 +212,11 @@ def test_zip_and_a_bad_common_set(tmp_path):
     bare = tmp_path / "bare.toml"  # dotted keys without quotes: the same study
     bare.write_text(study.read_text().replace('"crowd.speed"', "crowd.speed").replace('"run.cfl"', "run.cfl"))
     assert [r.overrides for r in load_study(bare).runs] == [r.overrides for r in s.runs]
+    # the automaton without [sweep] seeds: one run with the scene's ca.seed, shown in the seed column
+    ca = tmp_path / "ca.toml"
+    ca.write_text(f'scene = "{ROOM}"\nmodel = "ca"\n[vary]\n"crowd.speed" = [1.0]\n')
+    (run,) = load_study(ca, overrides=["ca.seed=7"]).runs
+    assert (run.case, run.seed, run.overrides) == ("0000-ca", 7, ("ca.seed=7", "crowd.speed=1.0"))
     with pytest.raises(SceneError) as err:
         load_study(study, overrides=["run.cfll=0.5"])
     assert err.value.key == "run.cfll"
