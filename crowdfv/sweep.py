@@ -51,6 +51,7 @@ import hashlib
 import io
 import itertools
 import json
+import logging
 import math
 import os
 import re
@@ -65,8 +66,9 @@ from .scene import SceneError, apply_overrides, parse_scene
 
 __all__ = [
     "MODELS", "MODES", "METRICS", "FIXED_COLUMNS", "Run", "Study", "SweepError", "SweepResult",
-    "load_study", "parse_study", "combinations", "toml_value", "run_case", "row_from_outputs",
-    "row_from_folder", "open_client", "stream", "ordered_map", "run_sweep", "read_results",
+    "load_study", "parse_study", "combinations", "toml_value", "payload", "shared_payload", "run_payload",
+    "run_case", "row_from_outputs", "row_from_folder", "open_client", "stream", "ordered_map", "run_sweep",
+    "read_results",
 ]
 
 #: models a study may name (``model``): the continuum model and the automaton
@@ -340,18 +342,31 @@ def parse_study(data: dict, *, source: str = "<dict>", base_dir=".", overrides=(
 # ----------------------------------------------------------------------------
 # One run (on a worker)
 # ----------------------------------------------------------------------------
+def shared_payload(study: Study) -> dict:
+    """The part of every run's task that is the same for all: the scene's text and name, its files."""
+    return {"scene_text": study.scene_text, "scene_source": study.scene_source, "files": study.files}
+
+
+def run_payload(run: Run, *, keep_dir=None) -> dict:
+    """The part of a run's task that is its own: the overrides, the model, where to keep the fields."""
+    return {"overrides": list(run.overrides), "model": run.model,
+            "keep_dir": None if keep_dir is None else str(keep_dir)}
+
+
 def payload(study: Study, run: Run, *, keep_dir=None) -> dict:
-    """What a worker needs for one run: the scene by content, its overrides, the model."""
-    return {"scene_text": study.scene_text, "scene_source": study.scene_source, "overrides": list(run.overrides),
-            "model": run.model, "files": study.files, "keep_dir": None if keep_dir is None else str(keep_dir)}
+    """What a worker needs for one run (:func:`run_case`): the scene by content, its overrides, the model."""
+    return {**shared_payload(study), **run_payload(run, keep_dir=keep_dir)}
 
 
 def _one_line(text):
     return " ".join(str(text).split())
 
 
-def run_case(task: dict) -> dict:
+def run_case(task: dict, shared: dict | None = None) -> dict:
     """Run one sweep run and return ``{"status", "error", "files"}`` (a Dask task).
+
+    ``shared`` (:func:`shared_payload`, sent to the cluster once) completes ``task``
+    (:func:`run_payload`); alone, ``task`` is the whole :func:`payload`.
 
     ``task`` (see :func:`payload`): ``scene_text`` and ``scene_source`` (the
     scene file's text and its name, the name used in messages and summaries),
@@ -367,6 +382,7 @@ def run_case(task: dict) -> dict:
     """
     from .simulation import SolverError, single_threaded_blas
 
+    task = {**(shared or {}), **task}
     with tempfile.TemporaryDirectory(prefix="crowdfv-sweep-") as tmp, single_threaded_blas():
         tmp = Path(tmp)
         source = task["scene_source"]
@@ -567,22 +583,25 @@ def open_client(*, workers=None, scheduler=None, timeout=10.0):
         return
     n = int(workers or _cpu_count())
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.ERROR,  # not the nannies' warnings when a slow worker is stopped
                       env={"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}) as cluster, \
             Client(cluster, timeout=f"{timeout}s") as client:
         yield client, {"kind": "LocalCluster", "workers": n, "threads_per_worker": 1, "processes": True,
                        "address": cluster.scheduler_address}
 
 
-def stream(client, fn, tasks, *, keys, retries=DEFAULT_RETRIES):
-    """Submit ``fn(task)`` for every task and yield ``(i, result, error)`` as each finishes.
+def stream(client, fn, tasks, *, keys, shared=None, retries=DEFAULT_RETRIES):
+    """Submit ``fn(task, shared)`` for every task and yield ``(i, result, error)`` as each finishes.
 
+    ``shared`` is sent to the cluster once (``client.scatter``), not with every task.
     ``keys`` are the tasks' Dask keys (distinct, so runs that differ only by a seed are
     not merged). ``error`` is ``None`` or the one-line text of the exception the task
     ended with after ``retries`` retries (a ``KilledWorker`` when its workers kept dying).
     """
     from distributed import as_completed
 
-    futures = [client.submit(fn, t, key=k, retries=retries, pure=False) for t, k in zip(tasks, keys)]
+    [common] = client.scatter([shared], hash=False)
+    futures = [client.submit(fn, t, common, key=k, retries=retries, pure=False) for t, k in zip(tasks, keys)]
     index = {f.key: i for i, f in enumerate(futures)}
     try:
         for fut in as_completed(futures):
@@ -752,9 +771,10 @@ def run_sweep(study: Study, out_dir, *, workers=None, scheduler=None, resume=Fal
                 bar = stack.enter_context(tqdm(total=len(study.runs), initial=len(kept), unit="run",
                                                desc="sweep", disable=None, leave=False))
             cases_dir = (out_dir / CASES_NAME).resolve()
-            tasks = [payload(study, r, keep_dir=cases_dir / r.case if keep_fields else None) for r in todo]
+            tasks = [run_payload(r, keep_dir=cases_dir / r.case if keep_fields else None) for r in todo]
             keys = [_task_key(digest, r) for r in todo]
-            for i, res, exc in stream(client, run_case, tasks, keys=keys, retries=retries):
+            for i, res, exc in stream(client, run_case, tasks, keys=keys, shared=shared_payload(study),
+                                      retries=retries):
                 t_row = time.perf_counter()
                 run = todo[i]
                 if exc is not None:

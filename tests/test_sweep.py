@@ -389,3 +389,31 @@ def test_a_floor_plan_travels_by_content(tmp_path, monkeypatch):
     summary = json.loads(res["files"]["summary.json"])
     assert summary["parameters"] == json.loads((tmp_path / "plain" / "summary.json").read_text())["parameters"]
     assert float(got["evacuated"]) > 0
+
+
+#: the study of issue 19, word for word but for the scene's path
+ISSUE_STUDY = f"""\
+scene = "{ROOM}"
+model = ["fv", "ca"]                 # one model or a list
+[vary]                               # keys are --set keys; every combination (product)
+"crowd.speed" = [1.0, 1.3]
+"domain.exit" = [[{{rect = [10.0, 4.5, 10.2, 5.5]}}], [{{rect = [10.0, 4.0, 10.2, 6.0]}}]]
+[sweep]
+mode = "product"                     # or "zip" (all lists of one length)
+seeds = 10                           # automaton runs per case: ca.seed = 0 .. seeds-1
+"""
+
+
+def test_the_issue_study_on_a_small_grid(tmp_path):
+    example = tmp_path / "study.toml"
+    example.write_text(ISSUE_STUDY)
+    study = load_study(example)
+    assert len(study.runs) == 4 * (1 + 10) and study.keys == ("crowd.speed", "domain.exit")
+    status, err = _sweep(example, "--out", tmp_path / "out", "--workers", "2", "--set", "domain.cell=0.25",
+                         "--set", "run.t_end=2", "--quiet")
+    assert status == 0, err
+    header, rows = read_results(tmp_path / "out" / "results.csv")
+    assert [r["case"] for r in rows] == [r.case for r in study.runs]
+    assert all(r["status"] == "ok" for r in rows)
+    assert {r["domain.exit"] for r in rows} == {DOOR_1M, DOOR_2M}
+    assert [r["seed"] for r in rows[:11]] == [""] + [str(s) for s in range(10)]
