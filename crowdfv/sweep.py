@@ -590,17 +590,25 @@ def open_client(*, workers=None, scheduler=None, timeout=10.0):
                        "address": cluster.scheduler_address}
 
 
+def _identity(x):
+    return x
+
+
 def stream(client, fn, tasks, *, keys, shared=None, retries=DEFAULT_RETRIES):
     """Submit ``fn(task, shared)`` for every task and yield ``(i, result, error)`` as each finishes.
 
-    ``shared`` is sent to the cluster once (``client.scatter``), not with every task.
+    ``shared`` is sent to the cluster once (a task of its own that the runs depend on),
+    not with every task.
     ``keys`` are the tasks' Dask keys (distinct, so runs that differ only by a seed are
     not merged). ``error`` is ``None`` or the one-line text of the exception the task
     ended with after ``retries`` retries (a ``KilledWorker`` when its workers kept dying).
     """
     from distributed import as_completed
 
-    [common] = client.scatter([shared], hash=False)
+    # a task, not scattered data: when the worker that holds it dies, the scheduler computes it again
+    import uuid
+
+    common = client.submit(_identity, shared, key=f"crowdfv-shared-{uuid.uuid4().hex[:12]}", pure=False)
     futures = [client.submit(fn, t, common, key=k, retries=retries, pure=False) for t, k in zip(tasks, keys)]
     index = {f.key: i for i, f in enumerate(futures)}
     try:
@@ -618,6 +626,7 @@ def stream(client, fn, tasks, *, keys, shared=None, retries=DEFAULT_RETRIES):
     finally:
         for f in futures:
             f.release()
+        common.release()
 
 
 def ordered_map(fn, items, *, workers=None, scheduler=None, progress=False, desc="runs", retries=DEFAULT_RETRIES):
