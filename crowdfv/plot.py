@@ -446,7 +446,8 @@ def sweep_figure(folder, path, *, dpi=110):
             ax.grid(alpha=0.3)
             if not numeric:
                 ax.set_xticks([pos[v] for v in values])
-                ax.set_xticklabels([v if len(v) <= 24 else v[:21] + "..." for v in values], rotation=20, ha="right")
+                ax.set_xticklabels([v if len(v) <= 24 else v[:10] + "..." + v[-11:] for v in values], rotation=20,
+                                   ha="right")  # the ends of a long value tell values apart
             if i == len(metrics) - 1:
                 ax.set_xlabel(key, fontsize=9)
         axes[0, j].legend(fontsize=7, loc="best")
