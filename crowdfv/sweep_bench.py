@@ -23,11 +23,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from ._paths import repo_root
+from ._paths import examples_dir
 
 __all__ = ["bench_sweep"]
 
-ROOM = repo_root() / "examples" / "room.toml"
+ROOM = examples_dir() / "room.toml"
 
 
 def _noop(x):
