@@ -5,7 +5,8 @@ Three measurements on ``examples/room.toml`` (continuum model), each a real
 
 1. ``runs`` runs of a few seconds each (``crowd.speed`` varied so that every run
    is its own case) with each number of ``workers``: the wall time, the
-   cluster's start, and the ratio to one worker;
+   cluster's start, the mean run, how busy the workers were (the runs' own wall
+   time over workers x the time after the start) and the ratio to one worker;
 2. ``noop`` runs of ``run.t_end = 0`` (a scene set up and written, no step) on one
    worker, the time between the first row and the last over the runs between, against
    the same runs called in this process (:func:`crowdfv.sweep.run_case`): the
@@ -41,7 +42,7 @@ def _study(folder, n, *, name):
     return path
 
 
-def bench_sweep(*, runs=16, workers=(1, 2), cell=0.1, t_end=4.0, noop=16, out=print):
+def bench_sweep(*, runs=16, workers=(1, 2), cell=0.09, t_end=20.0, noop=16, out=print):
     """Measure and print the three tables of the module docstring; returns them as a dict."""
     from distributed import as_completed
 
@@ -52,7 +53,7 @@ def bench_sweep(*, runs=16, workers=(1, 2), cell=0.1, t_end=4.0, noop=16, out=pr
         tmp = Path(tmp)
         study = load_study(_study(tmp, runs, name="runs"), overrides=[f"domain.cell={cell!r}", f"run.t_end={t_end!r}"])
         out(f"{runs} runs of examples/room.toml at domain.cell={cell:g}, run.t_end={t_end:g} (crowd.speed varied)")
-        out(f"{'workers':>7s} {'wall s':>8s} {'start s':>8s} {'runs s':>8s} {'mean run s':>10s} "
+        out(f"{'workers':>7s} {'wall s':>8s} {'start s':>8s} {'runs s':>8s} {'mean run s':>10s} {'busy':>5s} "
             f"{'client ms/row':>13s} {'vs 1 worker':>11s}")
         base = None
         for w in workers:
@@ -63,9 +64,9 @@ def bench_sweep(*, runs=16, workers=(1, 2), cell=0.1, t_end=4.0, noop=16, out=pr
             row = {"workers": w, "wall_seconds": res.wall_seconds, "start_seconds": res.start_seconds,
                    "runs_seconds": body, "mean_run_seconds": mean,
                    "client_ms_per_row": 1e3 * res.client_seconds / len(res.rows),
-                   "ratio": res.wall_seconds / base}
+                   "ratio": res.wall_seconds / base, "busy": mean * len(res.rows) / (w * body)}
             result["runs"].append(row)
-            out(f"{w:7d} {res.wall_seconds:8.2f} {res.start_seconds:8.2f} {body:8.2f} {mean:10.2f} "
+            out(f"{w:7d} {res.wall_seconds:8.2f} {res.start_seconds:8.2f} {body:8.2f} {mean:10.2f} {row['busy']:5.2f} "
                 f"{row['client_ms_per_row']:13.2f} {row['ratio']:11.2f}")
 
         quick = load_study(_study(tmp, noop, name="noop"), overrides=["domain.cell=0.25", "run.t_end=0"])
