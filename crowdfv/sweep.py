@@ -125,7 +125,7 @@ class Study:
     seeds: int
     overrides: tuple[str, ...]
     runs: tuple[Run, ...]
-    files: dict = field(default_factory=dict, compare=False, repr=False)  # name -> bytes (a domain.map)
+    files: dict = field(default_factory=dict, compare=False, repr=False)  # domain.map -> (name, bytes)
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -293,9 +293,6 @@ def parse_study(data: dict, *, source: str = "<dict>", base_dir=".", overrides=(
     # the scene, with the common overrides: every run fails if it does
     scene = load_scene(scene_path, overrides=list(overrides))
     scene_text = scene_path.read_text(encoding="utf-8")
-    files = {}
-    if scene.domain.map is not None:  # shipped by content with every run
-        files["map"] = (Path(scene.domain.map).name, Path(scene.domain.map).read_bytes())
 
     keys, values = [], []
     for key, vals in vary.items():
@@ -321,6 +318,7 @@ def parse_study(data: dict, *, source: str = "<dict>", base_dir=".", overrides=(
     seed_width = max(2, len(str(seeds - 1)))
     runs = []
     base = tomllib.loads(scene_text)
+    files = {}  # domain.map value -> (file name, bytes)
     seeded = "seeds" in sweep  # without it an automaton run keeps the scene's (or the varied) ca.seed
     for c, combo in enumerate(combos):
         varied = [f"{k}={v}" for k, v in zip(keys, combo)]
@@ -329,6 +327,11 @@ def parse_study(data: dict, *, source: str = "<dict>", base_dir=".", overrides=(
                 sets = [*overrides, *varied] + ([f"ca.seed={seed}"] if seed is not None else [])
                 case = f"{c:0{width}d}-{model}" + (f"-s{seed:0{seed_width}d}" if seed is not None else "")
                 data = apply_overrides(base, sets, source=str(scene_path))  # a bad key fails here, before any run
+                plan = data.get("domain", {}).get("map") if isinstance(data.get("domain"), dict) else None
+                if isinstance(plan, str) and plan and str(Path(plan)) not in files:  # a floor plan, by content
+                    where = Path(plan) if Path(plan).is_absolute() else scene_path.parent / plan
+                    with contextlib.suppress(OSError):  # unreadable: the run says so (an error row)
+                        files[str(Path(plan))] = (where.name, where.read_bytes())
                 if model == "ca" and seed is None:  # the seed column shows the seed the run will use
                     s = data.get("ca", {}).get("seed", scene.ca.seed) if isinstance(data.get("ca"), dict) else None
                     seed = s if isinstance(s, int) and not isinstance(s, bool) else None
@@ -393,7 +396,9 @@ def run_case(task: dict, shared: dict | None = None) -> dict:
             if scene.domain.map is not None:  # as load_scene resolves it on the client
                 raw = Path(scene.domain.map)
                 client_map = str(raw if raw.is_absolute() else Path(source).parent / raw)
-                name, content = task["files"]["map"]
+                if str(raw) not in task["files"]:
+                    raise SceneError(source, "domain.map", f"cannot read {client_map!r} on the client")
+                name, content = task["files"][str(raw)]
                 (tmp / "map").mkdir()
                 (tmp / "map" / name).write_bytes(content)
                 scene = scene.replace(domain__map=tmp / "map" / name)

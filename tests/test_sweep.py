@@ -391,6 +391,31 @@ def test_a_floor_plan_travels_by_content(tmp_path, monkeypatch):
     assert float(got["evacuated"]) > 0
 
 
+def test_a_varied_floor_plan_sends_each_plan(tmp_path, monkeypatch):
+    import numpy as np
+    from PIL import Image
+
+    from crowdfv.sweep import payload, row_from_outputs, run_case
+
+    for name, rows in (("narrow.png", slice(9, 11)), ("wide.png", slice(6, 14))):
+        plan = np.full((20, 40, 3), 255, np.uint8)
+        plan[rows, 39] = (255, 0, 0)
+        Image.fromarray(plan).save(tmp_path / name)
+    (tmp_path / "scene.toml").write_text('[domain]\nbounds = [0.0, 0.0, 4.0, 2.0]\ncell = 0.2\nmap = "narrow.png"\n'
+                                         '[[crowd.group]]\nrect = [0.0, 0.0, 2.0, 2.0]\ndensity = 0.9\n'
+                                         '[run]\nt_end = 2.0\n')
+    (tmp_path / "study.toml").write_text('scene = "scene.toml"\n[vary]\n"domain.map" = ["narrow.png", "wide.png", '
+                                         '"missing.png"]\n')
+    monkeypatch.chdir(tmp_path)
+    study = load_study("study.toml")
+    results = [run_case(payload(study, r)) for r in study.runs]
+    assert [r["status"] for r in results] == ["ok", "ok", "error"]
+    assert "domain.map" in results[2]["error"]
+    evacuated = [float(row_from_outputs(r["files"]["timeseries.csv"], r["files"]["summary.json"])["evacuated"])
+                 for r in results[:2]]
+    assert evacuated[1] > evacuated[0] > 0  # the wide door lets more out
+
+
 #: the study of issue 19, word for word but for the scene's path
 ISSUE_STUDY = f"""\
 scene = "{ROOM}"
