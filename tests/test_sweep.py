@@ -429,16 +429,21 @@ seeds = 10                           # automaton runs per case: ca.seed = 0 .. s
 """
 
 
-def test_the_issue_study_on_a_small_grid(tmp_path):
+def test_the_issue_study_expands_and_runs(tmp_path):
+    """The issue's study: 4 combinations x (the continuum + 10 seeds); a run of each model, as a worker runs it."""
+    from crowdfv.sweep import payload, row_from_outputs, run_case
+
     example = tmp_path / "study.toml"
     example.write_text(ISSUE_STUDY)
-    study = load_study(example)
+    study = load_study(example, overrides=["domain.cell=0.25", "run.t_end=2"])
     assert len(study.runs) == 4 * (1 + 10) and study.keys == ("crowd.speed", "domain.exit")
-    status, err = _sweep(example, "--out", tmp_path / "out", "--workers", "2", "--set", "domain.cell=0.25",
-                         "--set", "run.t_end=2", "--quiet")
-    assert status == 0, err
-    header, rows = read_results(tmp_path / "out" / "results.csv")
-    assert [r["case"] for r in rows] == [r.case for r in study.runs]
-    assert all(r["status"] == "ok" for r in rows)
-    assert {r["domain.exit"] for r in rows} == {DOOR_1M, DOOR_2M}
-    assert [r["seed"] for r in rows[:11]] == [""] + [str(s) for s in range(10)]
+    assert [r.case for r in study.runs[:3]] == ["0000-fv", "0000-ca-s00", "0000-ca-s01"]
+    assert [r.seed for r in study.runs[:11]] == [None, *range(10)]
+    assert {r.values for r in study.runs} == {(v, d) for v in ("1.0", "1.3") for d in (DOOR_1M, DOOR_2M)}
+    for run in (study.runs[-11], study.runs[-1]):  # 0003-fv and 0003-ca-s09
+        res = run_case(payload(study, run))
+        assert res["status"] == "ok", res["error"]
+        status, plain = _plain(tmp_path, run.overrides, run.model)
+        got = row_from_outputs(res["files"]["timeseries.csv"], res["files"]["summary.json"])
+        assert status == 0 and {k: v for k, v in got.items() if k != "wall_seconds"} == \
+            {k: v for k, v in plain.items() if k != "wall_seconds"}
