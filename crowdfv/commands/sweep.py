@@ -24,7 +24,7 @@ def add_parser(sub):
     s.add_argument("--resume", action="store_true",
                    help="complete the sweep in OUT: run only the runs without a row in OUT/results.csv")
     s.add_argument("--keep-fields", action="store_true",
-                   help="also keep each run's fields (fields.npz, fronts.npz, agents.npz) in OUT/cases/<case>/; "
+                   help="also keep each run's fields (fields.nc, fronts/, agents.npz) in OUT/cases/<case>/; "
                         "the workers write them there, so OUT must be writable from the workers")
     s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key in every run with a TOML value (repeatable)")
