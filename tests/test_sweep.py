@@ -124,10 +124,12 @@ def test_local_cluster_rows_complete_and_in_stable_order(local_sweep):
 def test_bad_case_is_an_error_row_and_the_sweep_goes_on(local_sweep):
     d, _ = local_sweep
     _, rows = read_results(d / "out" / "results.csv")
-    bad = [r for r in rows if r["domain.cell"] == "0.5" and r["model"] == "fv"]
-    good = [r for r in rows if r not in bad]  # the automaton has its own lattice (ca.cell): it runs
-    assert len(bad) == 2 and len(good) == 10
-    for r in bad:  # at 0.5 m the door covers no cell centre: a scene error of this combination only
+    # at 0.5 m the door covers no cell centre: a scene error of these combinations only, for both models
+    # (the automaton places the continuum's person count, which needs the continuum's grid)
+    bad = [r for r in rows if r["domain.cell"] == "0.5"]
+    good = [r for r in rows if r not in bad]
+    assert len(bad) == 6 and len(good) == 6
+    for r in bad:
         assert r["status"] == "error" and "domain.exit[0]" in r["error"] and "\n" not in r["error"]
         assert all(r[m] == "" for m in METRICS)
     assert all(r["status"] == "ok" for r in good)
