@@ -53,7 +53,7 @@ class Result:
 
     timeseries: dict
     summary: dict
-    simulation: "Simulation" = field(repr=False)  # noqa: F821 - crowdfv.simulation.Simulation
+    simulation: Simulation = field(repr=False)  # noqa: F821 - crowdfv.simulation.Simulation
 
 
 class _Stop(Exception):

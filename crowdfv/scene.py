@@ -215,7 +215,7 @@ class Scene:
         """The resolved parameters (defaults filled in) as plain TOML-like data."""
         return {name: _to_plain(getattr(self, name)) for name in _SECTIONS}
 
-    def replace(self, **sections) -> "Scene":
+    def replace(self, **sections) -> Scene:
         """A copy with whole sections or ``section__key`` values replaced.
 
         >>> s = parse_scene({"domain": {"bounds": [0, 0, 1, 1], "cell": 0.5}, "run": {"t_end": 1}})

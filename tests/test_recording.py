@@ -10,7 +10,7 @@ import pytest
 
 from crowdfv.cli import main
 from crowdfv.output import read_timeseries
-from crowdfv.output import read_fields, read_fronts
+from crowdfv.output import read_fields
 
 ROOT = Path(__file__).resolve().parent.parent
 ROOM = ROOT / "examples" / "room.toml"

@@ -123,7 +123,7 @@ def test_disk_recurrence_is_exact_at_steps(rho0, tau, speed):
 # ---------------------------------------------------------------------------
 # annulus / wedge with exit
 # ---------------------------------------------------------------------------
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _cached(items):
     return v.annulus_solution([0.0], **dict(items))
 

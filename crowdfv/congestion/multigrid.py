@@ -163,7 +163,7 @@ class GeometricSA:
         self._fresh(own, np.arange(jj.size), max_coarse, margin=0)
 
     @classmethod
-    def from_stencil(cls, grid: "GridStencil", rows, *, max_coarse=MAX_COARSE) -> "GeometricSA":
+    def from_stencil(cls, grid: GridStencil, rows, *, max_coarse=MAX_COARSE) -> GeometricSA:
         """The hierarchy of ``grid``'s operator restricted to ``rows`` (Dirichlet around them),
         read off the stencil: no sparse matrix is built.
 

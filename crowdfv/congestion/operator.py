@@ -64,7 +64,7 @@ class CongestionOperator:
     capacity: np.ndarray
 
     @classmethod
-    def from_grid(cls, grid: Grid) -> "CongestionOperator":
+    def from_grid(cls, grid: Grid) -> CongestionOperator:
         floor = grid.floor
         ny, nx = floor.shape
         capped_cells = grid.capped & face_neighbours(floor)
@@ -131,7 +131,7 @@ class CongestionOperator:
         return -(self.L @ z)
 
     @cached_property
-    def whole(self) -> "WorkingSet":
+    def whole(self) -> WorkingSet:
         """The operator on all its rows, as a :class:`WorkingSet` (computed once: the floor does not change)."""
         return self.restrict(np.arange(self.n))
 
@@ -166,7 +166,7 @@ class CongestionOperator:
         """Number of neighbour rows of each row (off-diagonal entries of ``L``)."""
         return np.diff(self.L.indptr) - 1
 
-    def working_set(self, seed, *, width=3) -> "WorkingSet":
+    def working_set(self, seed, *, width=3) -> WorkingSet:
         """The rows within ``width`` cells of the grid mask ``seed``, with ``L`` restricted to them.
 
         The projection of a step only involves the packed zone and its neighbours:
@@ -193,7 +193,7 @@ class CongestionOperator:
         rows = self.rows[j0:j1, i0:i1][box]
         return self.restrict(np.sort(rows[rows >= 0]))
 
-    def restrict(self, rows) -> "WorkingSet":
+    def restrict(self, rows) -> WorkingSet:
         """``L`` on the rows ``rows`` (sorted): Dirichlet (z = 0) on every row outside."""
         rows = np.asarray(rows, dtype=np.int64)
         M = None
@@ -245,7 +245,7 @@ class WorkingSet:
     red: np.ndarray
     exit_faces: np.ndarray
     #: the floor's operator these rows come from (its :attr:`~CongestionOperator.stencil`)
-    operator: "CongestionOperator" = None
+    operator: CongestionOperator = None
 
     @cached_property
     def coords(self):

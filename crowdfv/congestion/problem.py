@@ -42,7 +42,7 @@ class LCPProblem:
     coords: tuple | None = None
     #: ``M`` as a 5-point stencil on the grid (:class:`GridStencil`), for inner solvers that
     #: read the operator of a set of rows off the stencil instead of a sparse matrix
-    grid: "GridStencil | None" = None
+    grid: GridStencil | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,7 +72,7 @@ class GridStencil:
     #: every row of the floor has a positive diagonal (then no set of its rows needs the check)
     equations: bool = False
 
-    def rows(self, rows) -> "GridStencil":
+    def rows(self, rows) -> GridStencil:
         """The same stencil for the problem on ``rows`` (of this one)."""
         return dataclasses.replace(self, pos=self.pos[rows], jj=self.jj[rows], ii=self.ii[rows])
 

@@ -23,7 +23,7 @@ import time
 from types import SimpleNamespace
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from collections.abc import Callable
 
 from . import annulus, corridor, disk, funnel, wall
 from .metrics import METRICS
