@@ -136,7 +136,7 @@ def flatten(state):
         if isinstance(x, np.ndarray):
             reached[id(x)] = x
         elif isinstance(x, dict):
-            for k, v in x.items():
+            for _k, v in x.items():
                 collect(v)
         elif isinstance(x, (list, tuple)):
             for v in x:

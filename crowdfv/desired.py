@@ -97,7 +97,8 @@ def geodesic_distance(grid: Grid, *, target, points=(), source=None):
     if bad.any():
         j, i = np.argwhere(bad)[0]
         raise SceneError(src, "domain",
-                         f"{int(bad.sum())} floor cell(s) cannot reach any target, e.g. the cell at {grid.cell_at(j, i)}")
+                         f"{int(bad.sum())} floor cell(s) cannot reach any target, e.g. the cell at "
+                         f"{grid.cell_at(j, i)}")
     D0 = np.ma.filled(D0.astype(float), np.inf)
 
     # 2. corners of targets are point singularities that first-order marching smears by ~h/2;

@@ -134,7 +134,8 @@ def read_floor_plan(path, *, source, key="domain.map"):
     known = masks["floor"] | masks["wall"] | masks["exit"]
     if not known.all():
         r, c = np.argwhere(~known)[0]
-        raise SceneError(source, key, f"{path}: pixel (row {r}, column {c}) has colour {tuple(int(v) for v in rgb[r, c])}, "
+        colour = tuple(int(v) for v in rgb[r, c])
+        raise SceneError(source, key, f"{path}: pixel (row {r}, column {c}) has colour {colour}, "
                          "outside the legend (floor white, wall black, exit red)")
     return masks["floor"][::-1], masks["wall"][::-1], masks["exit"][::-1]
 

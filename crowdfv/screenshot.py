@@ -135,7 +135,8 @@ def headless_viewer(*, width=1600, height=1000, icd=LAVAPIPE_ICD, timeout=60.0, 
                 break
             except (ConnectionError, OSError, RuntimeError):
                 if time.monotonic() - t0 > timeout:
-                    raise TimeoutError(f"the headless viewer did not answer on port {port} within {timeout:g} s")
+                    raise TimeoutError(f"the headless viewer did not answer on port {port} within {timeout:g} s") \
+                        from None
                 time.sleep(0.25)
         yield Viewer(proc, client)
     finally:

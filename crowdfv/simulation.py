@@ -426,7 +426,7 @@ class Simulation:
     # the loop
     # ------------------------------------------------------------------
     def run(self, handlers=(), *, progress=False, checkpoint=None, resume=None, stop=None) -> Result:
-        """Run to ``run.t_end``, calling every handler at each output time: :func:`crowdfv.run.run` on this simulation."""
+        """Run to ``run.t_end``, calling every handler at each output time (:func:`crowdfv.run.run`)."""
         return run_loop(self, handlers, progress=progress, checkpoint=checkpoint, resume=resume, stop=stop)
 
 

@@ -19,7 +19,8 @@ def corridor(capacity=None, *, rho0=2.0, cell=0.1, t_end=12.0):
     if capacity is not None:
         ex["capacity"] = capacity
     return parse_scene({"domain": {"bounds": [0, 0, 20, 1], "cell": cell, "exit": [ex]},
-                        "crowd": {"max_density": 5.0, "speed": 1.3, "group": [{"rect": [2, 0, 12, 1], "density": rho0}]},
+                        "crowd": {"max_density": 5.0, "speed": 1.3,
+                                  "group": [{"rect": [2, 0, 12, 1], "density": rho0}]},
                         "run": {"t_end": t_end, "output_every": 0.5}})
 
 

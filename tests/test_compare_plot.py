@@ -40,10 +40,12 @@ def test_compare_writes_both_models_and_the_comparison(ensemble):
     fv = read_timeseries(out / "fv" / "timeseries.csv")
     # the continuum stops once everyone is out; the table goes on at the output times to t_end
     # with the continuum's last count held, while the automaton still runs
-    assert fv["t"][-1] < 30.0 and tab["t"][-1] == 30.0 and all(np.isclose(tab["t"], t, rtol=1e-9).any() for t in fv["t"])
+    assert fv["t"][-1] < 30.0 and tab["t"][-1] == 30.0
+    assert all(np.isclose(tab["t"], t, rtol=1e-9).any() for t in fv["t"])
     np.testing.assert_allclose(np.interp(fv["t"], tab["t"], tab["evacuated_fv"]), fv["evacuated"], rtol=1e-9)
     np.testing.assert_allclose(tab["evacuated_fv"][tab["t"] > fv["t"][-1] + 1e-6], fv["evacuated"][-1], rtol=1e-9)
-    np.testing.assert_allclose(tab["difference"], tab["evacuated_fv"] - tab["evacuated_ca_mean"], atol=1e-6)  # 10 digits
+    # 10 digits
+    np.testing.assert_allclose(tab["difference"], tab["evacuated_fv"] - tab["evacuated_ca_mean"], atol=1e-6)
     ens = read_timeseries(out / "ca" / "ensemble.csv")
     np.testing.assert_allclose(tab["evacuated_ca_mean"], np.interp(tab["t"], ens["t"], ens["mean_evacuated"]),
                                rtol=1e-8)

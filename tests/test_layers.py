@@ -137,7 +137,8 @@ def _defining_module(package: str, name: str, seen=()) -> str:
 
 
 def edges(module: str) -> set[str]:
-    """crowdfv modules that ``module`` imports, re-exports resolved; a package ``__init__``'s own submodules excepted."""
+    """crowdfv modules that ``module`` imports, re-exports resolved (a package ``__init__``'s own submodules
+    excepted)."""
     out = set()
     for imp in IMPORTS[module]:
         for t in crowdfv_targets(imp):

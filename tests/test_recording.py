@@ -81,7 +81,7 @@ def test_compare_recording_entities_timeline_and_blueprint(compared):
     assert all(t is None for t, _ in rows["/fv/map"]) and all(t is None for t, _ in rows["/ca/map"])
 
     names = {}
-    for path, cols in blueprint:
+    for _path, cols in blueprint:
         if "ViewBlueprint:display_name" in cols:
             names[cols["ViewBlueprint:display_name"][0][0]] = cols["ViewBlueprint:class_identifier"][0][0]
     assert names["Continuum: density (persons/m²)"] == "2D"

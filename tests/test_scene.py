@@ -127,7 +127,8 @@ BAD = [
      "domain.wall[0].point", "only as desired.targets"),
     ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[domain.wall]]\ndisk = [1, 1, 0]\n[run]\nt_end = 1",
      "domain.wall[0].disk", "radius must be > 0"),
-    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[run]\nt_end = = 1", "", "TOML syntax error: Invalid value (at line 5"),
+    ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[run]\nt_end = = 1", "",
+     "TOML syntax error: Invalid value (at line 5"),
     ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[crowd.group]]\nrect = [0, 0, 1, 1]\n[run]\nt_end = 1",
      "crowd.group[0].density", "missing required key"),
     ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[domain.exit]]\nrect = [0, 0, 'a', 1]\n[run]\nt_end = 1",
@@ -181,7 +182,8 @@ def test_bad_grids_give_one_line_errors(domain, key, what):
 
 def test_overlapping_groups_above_max_density_name_a_place():
     s = parse_scene({"domain": {"bounds": [0, 0, 4, 2], "cell": 0.25},
-                     "crowd": {"group": [{"rect": [0, 0, 2, 2], "density": 0.6}, {"rect": [1, 0, 3, 2], "density": 0.6}]},
+                     "crowd": {"group": [{"rect": [0, 0, 2, 2], "density": 0.6},
+                                         {"rect": [1, 0, 3, 2], "density": 0.6}]},
                      "run": {"t_end": 1}})
     with pytest.raises(SceneError, match=r"add up to 1\.2 persons/m\^2 at \(1\.12 m, 0\.125 m\)"):
         initial_density(s, build_grid(s))

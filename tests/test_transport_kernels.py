@@ -19,7 +19,8 @@ def _numpy_upwind(rho, ux, uy, dt, h):
 
 
 def _walled_case(rng, ny, nx):
-    """A random case with walls: zero velocity on a fifth of the faces (closed or not), any velocity on the boundary faces."""
+    """A random case with walls: zero velocity on a fifth of the faces (closed or not), any velocity on the
+    boundary faces."""
     rho, ux, uy, open_x, open_y = _random_case(rng, ny, nx, closed=0.3)
     ux[rng.random(ux.shape) < 0.2] = 0.0
     uy[rng.random(uy.shape) < 0.2] = 0.0
@@ -99,7 +100,8 @@ def _example_scenes():
 
 @pytest.mark.parametrize("path", _example_scenes(), ids=lambda p: p.stem)
 def test_compiled_muscl_equals_the_numpy_step_on_the_example_scenes(path):
-    """Walls, obstacles, exits and the crowds of every example scene (at most about 150 cells across), a few steps in."""
+    """Walls, obstacles, exits and the crowds of every example scene (at most about 150 cells across), a few
+    steps in."""
     from crowdfv.scene import load_scene
 
     scene = load_scene(path)

@@ -41,7 +41,7 @@ def test_wall_mass_conserved_by_quadrature(rho0, rho_max, speed):
     length = 3.0
     for t in [0.0, 0.3, 1.0, 2.0, 2.9, 5.0, 50.0]:
         b = float(v.wall_front(t, rho0=rho0, speed=speed, rho_max=rho_max, length=length))
-        dens = lambda x: v.wall_density(x, t, rho0=rho0, length=length, speed=speed, rho_max=rho_max)
+        dens = lambda x: v.wall_density(x, t, rho0=rho0, length=length, speed=speed, rho_max=rho_max)  # noqa: B023 - used within this iteration
         m = piecewise_quad(dens, [0.0, min(speed * t, length), length - b, length])
         assert m == pytest.approx(rho0 * length, rel=1e-13)
 
@@ -76,7 +76,7 @@ def test_disk_mass_conserved_by_quadrature(rho0, rho_max, speed):
     m0 = v.exact_mass_disk(rho0=rho0, radius=R)
     for t in [0.0, 1.0, 3.0, 6.0, 7.0, 20.0]:
         b = float(v.disk_front(t, rho0=rho0, radius=R, speed=speed, rho_max=rho_max))
-        f = lambda r: 2 * np.pi * r * v.disk_density(r, t, rho0=rho0, radius=R, speed=speed, rho_max=rho_max)
+        f = lambda r: 2 * np.pi * r * v.disk_density(r, t, rho0=rho0, radius=R, speed=speed, rho_max=rho_max)  # noqa: B023 - used within this iteration
         m = piecewise_quad(f, [0.0, b, max(b, min(R - speed * t, R)), R])
         assert m == pytest.approx(m0, rel=1e-12)
         cm = v.disk_cumulative_mass([R], t, rho0=rho0, radius=R, speed=speed, rho_max=rho_max)[0]
@@ -165,7 +165,7 @@ def test_annulus_density_quadrature_plus_evacuated_is_initial_mass(case):
     a, R, s = case["a"], case["radius"], case.get("speed", 1.0)
     for t in np.linspace(0.0, sol0.t_empty, 9):
         b = float(sol0.at(t)[0])
-        f = lambda r: 2 * np.pi * r * sol0.density(r, t)
+        f = lambda r: 2 * np.pi * r * sol0.density(r, t)  # noqa: B023 - used within this iteration
         m = piecewise_quad(f, [a, b, max(b, min(R - s * t, R)), R])
         e = float(sol0.at(t)[1])
         assert m + e == pytest.approx(sol0.initial_mass, rel=1e-8)

@@ -157,7 +157,8 @@ def main(args) -> int:
             if not args.quiet:
                 t100 = [t for t in ens.times.get("100%", []) if t is not None]
                 print(f"{args.out}: {args.runs} CA runs (seeds {ens.seeds[0]}..{ens.seeds[-1]})"
-                      + (f", all out at {np.mean(t100):.2f} +- {np.std(t100):.2f} s in {len(t100)} runs" if t100 else "")
+                      + (f", all out at {np.mean(t100):.2f} +- {np.std(t100):.2f} s in {len(t100)} runs"
+                         if t100 else "")
                       + f", {time.perf_counter() - t0:.1f} s", file=sys.stderr)
         else:
             if not args.quiet:

@@ -157,7 +157,7 @@ def active_set(problem: LCPProblem, *, z0=None, inner=auto_inner, max_iter=50, s
         converged = True
         w = c.copy()
     else:
-        for it in range(1, max_iter + 1):
+        for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned after the loop
             active = _pin_closed(active, c, problem.closed)
             atol = tight
             if loose:

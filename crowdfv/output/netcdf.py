@@ -218,7 +218,9 @@ def _records(ds):
 
 
 def read_fields(path):
-    """The contents of ``fields.nc`` as a dict: ``x, y, h, floor, wall, exit, D, t, rho, p, rho_max, params_json, version``.
+    """The contents of ``fields.nc`` as a dict.
+
+    Keys ``x, y, h, floor, wall, exit, D, t, rho, p, rho_max, params_json, version``.
 
     ``x``, ``y`` are the cell centres broadcast to ``(ny, nx)``; ``rho`` and ``p`` are
     ``(outputs, ny, nx)`` arrays (row = y), as ``fields.npz`` had them.

@@ -371,7 +371,7 @@ def annulus_solution(t: Any, *, rho0: float, a: float, radius: float, speed: flo
         e = np.full(flat.shape, m0_hat)
         q = np.zeros(flat.shape)
         done = np.zeros(flat.shape, dtype=bool)
-        for kind, s0, s1, pay in segments:
+        for kind, _s0, s1, pay in segments:
             sel = (~done) & (flat <= s1)
             if not np.any(sel):
                 continue
@@ -557,7 +557,7 @@ def annulus_recurrence(n: int, *, tau: float, rho0: float, a: float, radius: flo
             if r_c <= r_e:
                 return -1e-300
             base = a * a - mass(r_e)
-            pieces = [(r_e, min(b, r_c)), (max(r_e, b), r_c)]
+            pieces = [(r_e, min(b, r_c)), (max(r_e, b), r_c)]  # noqa: B023 - used within this iteration
             s = 0.0
             for lo, hi in pieces:
                 if hi <= lo:
