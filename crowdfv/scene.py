@@ -47,6 +47,7 @@ __all__ = [
     "FrontParams",
     "CAParams",
     "SCHEMES",
+    "STEPS",
     "LIMITERS",
     "PRESETS",
     "load_scene",
@@ -56,6 +57,12 @@ __all__ = [
 
 #: Transport schemes a scene may name (``[run] scheme``).
 SCHEMES = ("upwind", "muscl")
+#: Time steps a scene may name (``[run] step``): the free transport + pressure LCP splitting, the
+#: paper's minimizing movement, or free transport + the W2 projection (:mod:`crowdfv.wasserstein`).
+STEPS = ("splitting", "jko", "w2-projection")
+#: ranges of the entropic W2 steps' keys (``run.epsilon``, ``run.sinkhorn_tol``)
+EPSILON_RANGE = (1e-3, 10.0)
+SINKHORN_TOL_RANGE = (1e-14, 1e-2)
 #: Slope limiters of the ``muscl`` scheme (``[run] limiter``).
 LIMITERS = ("minmod", "vanleer", "mc", "superbee")
 #: ``[run] preset``: scheme, limiter and cfl chosen from the measured speed-accuracy trade
@@ -150,6 +157,16 @@ class RunParams:
     max_dt_halvings: int = 8
     #: the continuum grid's cell is domain.cell / refine
     refine: int = 1
+    #: the time step: "splitting" (transport + pressure LCP), "jko", "w2-projection"
+    step: str = "splitting"
+    #: the W2 steps' time step (s); default cfl h / speed (the transport's dt for w2-projection)
+    tau: float | None = None
+    #: entropic regularisation of the W2 steps, gamma = epsilon h speed tau (adds diffusion epsilon speed h / 4)
+    epsilon: float = 0.5
+    #: Sinkhorn stops when no cell would change by more than sinkhorn_tol rho_max
+    sinkhorn_tol: float = 1e-6
+    #: Sinkhorn iterations per step before the run stops with an error
+    sinkhorn_max_iter: int = 5000
 
 
 @dataclass(frozen=True)
@@ -266,6 +283,11 @@ _SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
         "evacuated_tolerance": ("fraction", 1e-4),
         "max_dt_halvings": ("int", 8),
         "refine": ("posint", 1),
+        "step": ("choice", STEPS, "splitting"),
+        "tau": ("pos_or_none", None),
+        "epsilon": ("pos", 0.5),
+        "sinkhorn_tol": ("pos", 1e-6),
+        "sinkhorn_max_iter": ("posint", 5000),
     },
     "output": {"fields": ("bool", True), "fronts": ("bool", True)},
     "fronts": {"smoothing": ("nonneg", 1.0), "edge_fraction": ("fraction", 0.5)},
@@ -522,9 +544,36 @@ def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:
     for i, g in enumerate(crowd.group):
         if g.density > crowd.max_density:
             p.fail(f"crowd.group[{i}].density", f"{g.density:g} exceeds crowd.max_density = {crowd.max_density:g}")
+    _check_w2_step(p, sections["run"], sections["domain"])
     if sections["run"].output_every > 0 and sections["run"].t_end < 0:  # pragma: no cover - guarded above
         p.fail("run.t_end", "must be >= 0")
     return Scene(**sections, source=source)
+
+
+def _check_w2_step(p, run, domain):
+    """The keys of the entropic W2 steps (``run.step = "jko" | "w2-projection"``)."""
+    lo, hi = EPSILON_RANGE
+    if not lo <= run.epsilon <= hi:
+        p.fail("run.epsilon", f"must lie in [{lo:g}, {hi:g}], got {run.epsilon:g} (gamma = epsilon h speed tau; "
+               "below 1e-3 Sinkhorn needs too many iterations, above 10 the blur swamps the flow)")
+    lo, hi = SINKHORN_TOL_RANGE
+    if not lo <= run.sinkhorn_tol <= hi:
+        p.fail("run.sinkhorn_tol", f"must lie in [{lo:g}, {hi:g}], got {run.sinkhorn_tol:g}")
+    if run.step == "splitting":
+        return
+    for i, e in enumerate(domain.exit):
+        if e.capacity is not None:
+            p.fail(f"domain.exit[{i}].capacity", f"door capacities need run.step = 'splitting' (got {run.step!r})")
+    from .wasserstein import MAX_CELLS
+
+    x0, y0, x1, y1 = domain.bounds
+    cell = domain.cell / run.refine
+    nx, ny = math.ceil((x1 - x0) / cell - 1e-9), math.ceil((y1 - y0) / cell - 1e-9)
+    if nx * ny > MAX_CELLS:
+        need = math.sqrt((x1 - x0) * (y1 - y0) / MAX_CELLS)
+        p.fail("run.step", f"{run.step!r} on a {nx} x {ny} grid ({nx * ny:,} cells): the entropic W2 steps take at "
+               f"most {MAX_CELLS:,} cells (hundreds of Sinkhorn iterations per step, each two kernel products); "
+               f"use domain.cell >= {need * run.refine:.3g} or run.step = 'splitting'")
 
 
 # ----------------------------------------------------------------------------

@@ -195,6 +195,12 @@ class Simulation:
         self.setup_seconds = time.perf_counter() - t0
         self.evacuation_times = {lvl: None for lvl in EVACUATION_LEVELS}
         self._prev_frac = 0.0
+        self._stepper = None  # run.step = "jko" | "w2-projection": the W2 step replaces transport + LCP
+        if scene.run.step != "splitting":
+            from .wasserstein_stepper import WassersteinStepper
+
+            self._stepper = WassersteinStepper(self)
+            self.setup_seconds = time.perf_counter() - t0
 
     # ------------------------------------------------------------------
     # state, as numbers and as FiPy variables
@@ -258,6 +264,7 @@ class Simulation:
     def components(self):
         """Which model components this run needed so far."""
         return {
+            "step": self.scene.run.step,
             "eikonal": True,
             "transport": self.transport.__name__,
             "lcp": self.counters["pressure_steps"] > 0,
@@ -267,6 +274,7 @@ class Simulation:
             "fronts": bool(self.scene.output.fronts),
             "lcp_fallbacks": self.counters["fallbacks"],
             "dt_halvings": self.counters["dt_halvings"],
+            **(self._stepper.components() if self._stepper is not None else {}),
         }
 
     # ------------------------------------------------------------------
@@ -371,6 +379,8 @@ class Simulation:
 
     def step(self, dt=None) -> StepInfo:
         """Advance by ``min(dt, stable dt)``; halve dt (up to ``run.max_dt_halvings``) if bounds fail."""
+        if self._stepper is not None:
+            return self._stepper.step(self, dt)
         dt = self.dt_stable if dt is None else min(float(dt), self.dt_stable)
         if not math.isfinite(dt):
             dt = self.scene.run.output_every  # nothing moves: any step is exact

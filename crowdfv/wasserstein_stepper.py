@@ -1,0 +1,99 @@
+"""The W2 steps inside :class:`crowdfv.simulation.Simulation` (``[run] step = "jko" | "w2-projection"``).
+
+:class:`WassersteinStepper` is built by the simulation when the scene asks for a W2 step and
+replaces its transport + LCP step; everything else (outputs, time series, summary, the loop,
+evacuation times) is the simulation's own. The step size is ``run.tau`` (default
+``cfl h / speed`` for ``jko``; for ``w2-projection`` never above the transport's stable step).
+
+>>> from crowdfv.scene import parse_scene
+>>> from crowdfv.simulation import Simulation
+>>> scene = parse_scene({
+...     "domain": {"bounds": [0, 0, 3, 1], "cell": 0.25, "exit": [{"rect": [2.75, 0, 3, 1]}]},
+...     "crowd": {"group": [{"rect": [0, 0, 1.5, 1], "density": 0.9}]},
+...     "run": {"t_end": 1.0, "output_every": 0.5, "step": "jko"}})
+>>> res = Simulation(scene).run()
+>>> res.summary["components"]["step"], abs(res.summary["mass_error"]) < 1e-12
+('jko', True)
+"""
+
+from __future__ import annotations
+
+import math
+
+from . import wasserstein as ws
+from .scene import SceneError
+
+__all__ = ["WassersteinStepper"]
+
+
+class WassersteinStepper:
+    """One W2 step of a simulation: :func:`~crowdfv.wasserstein.jko` or the prediction-correction."""
+
+    def __init__(self, sim):
+        run = sim.scene.run
+        g = sim.grid
+        self.name = run.step
+        self.params = ws.SinkhornParams(epsilon=run.epsilon, tol=run.sinkhorn_tol, max_iter=run.sinkhorn_max_iter)
+        self.speed = sim.scene.crowd.speed
+        if run.step == "jko":
+            tau = run.tau if run.tau is not None else run.cfl * g.h / self.speed
+            self.fn = ws.jko
+            self.transport_name = None  # the minimizing movement transports by itself
+        else:
+            tau = sim.dt_stable if run.tau is None else min(run.tau, sim.dt_stable)
+            self.transport_name = sim.transport.__name__
+            self.fn = ws.make_w2_step(sim.transport, sim.ux, sim.uy, open_x=sim.open_x, open_y=sim.open_y)
+        self.tau = float(tau) if math.isfinite(tau) else run.output_every  # nothing moves: any step is exact
+        gam = self.params.gamma(h=g.h, speed=self.speed, tau=self.tau)
+        w = ws.half_width(h=g.h, tau=self.tau, speed=self.speed, gamma=gam, reach=self.params.reach)
+        self.kernel = ws.gibbs_kernel(g.floor | g.exit, h=g.h, gamma=gam, w=w)
+        cells = int((g.floor | g.exit).sum())
+        if cells * self.kernel.terms > ws.MAX_TERMS:
+            raise SceneError(sim.scene.source, "run.step",
+                             f"{run.step!r}: a kernel of {self.kernel.terms} terms per cell on {cells:,} cells "
+                             f"({cells * self.kernel.terms:.2g} terms per product, at most {ws.MAX_TERMS:.2g}); "
+                             f"use a smaller run.tau or a coarser domain.cell")
+        self.warm = None
+        sim.dt_stable = self.tau  # the step the loop takes (and the time series reports)
+        for key in ("sinkhorn_steps", "sinkhorn_iterations", "sinkhorn_seconds"):
+            sim.counters[key] = 0
+        sim.counters["max_marginal_error"] = 0.0
+
+    def components(self):
+        return {"step": self.name, "transport": self.transport_name, "epsilon": self.params.epsilon, "sinkhorn_tol": self.params.tol,
+                "kernel": "separable" if self.kernel.separable else "stencil", "kernel_half_width": self.kernel.w,
+                "tau": self.tau}
+
+    def step(self, sim, dt=None):
+        from .simulation import SolverError, StepInfo
+
+        if dt is None:
+            dt = self.tau
+        else:  # equal steps up to the next output (the caller asks for the rest of the interval)
+            dt = float(dt) / max(1, math.ceil(float(dt) / self.tau - 1e-9))
+        g = sim.grid
+        try:
+            res = self.fn(sim.rho, D=sim.D, floor=g.floor, exit=g.exit, rho_max=sim.rho_max, tau=dt, h=g.h,
+                          speed=self.speed, params=self.params, kernel=self.kernel, warm=self.warm)
+        except ws.SinkhornError as err:
+            raise SolverError(f"t = {sim.t:.6g} s: the {self.name} step failed: {err}") from None
+        rho = res.rho
+        lo = float(rho.min(initial=0.0))
+        hi = float(rho.max(initial=0.0))
+        if not (lo >= 0.0 and hi <= sim.rho_max * (1 + self.params.tol) and math.isfinite(hi)):
+            raise SolverError(f"t = {sim.t:.6g} s: the {self.name} step left rho in [{lo:.6g}, {hi:.6g}] "
+                              f"(rho_max = {sim.rho_max:g}, tol {self.params.tol:g})")
+        self.warm = res.potentials
+        sim.rho = rho
+        sim.evacuated += res.evacuated
+        sim.t += dt
+        sim.steps += 1
+        c = sim.counters
+        c["sinkhorn_steps"] += int(res.iterations > 0)
+        c["sinkhorn_iterations"] += res.iterations
+        c["sinkhorn_seconds"] += res.seconds
+        c["max_marginal_error"] = max(c["max_marginal_error"], res.marginal_error)
+        sim.max_density_seen = max(sim.max_density_seen, hi)
+        sim.min_density_seen = min(sim.min_density_seen, lo)
+        sim._track_evacuation(dt)
+        return StepInfo(t=sim.t, dt=dt, pressure=False, lcp=None, halvings=0, fallback=False)
