@@ -179,11 +179,11 @@ CASES = {
 # runs
 # ---------------------------------------------------------------------------
 def run_case(case: Case, *, cells: int, scheme: str = "upwind", cfl: float = 0.5, limiter: str = "mc",
-             directory=VERIFICATION_DIR) -> dict:
-    """Run one case at ``cells`` across; return its errors and wall time."""
+             directory=VERIFICATION_DIR, overrides=()) -> dict:
+    """Run one case at ``cells`` across; return its errors and wall time (``overrides``: more ``--set`` items)."""
     scene = load_scene(Path(directory) / case.scene, overrides=[
         f"domain.cell={case.size / cells!r}", f"run.scheme={scheme}", f"run.cfl={cfl!r}",
-        f"run.limiter={limiter}"])
+        f"run.limiter={limiter}", *overrides])
     t0 = time.perf_counter()
     t_eval = scene.run.t_end if case.t_eval is None else case.t_eval
     snap = None

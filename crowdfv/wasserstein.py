@@ -101,6 +101,8 @@ __all__ = [
 MAX_CELLS = 40_000
 #: ... and kernels whose products cost more than this many terms (cells x terms per cell)
 MAX_TERMS = 2.5e7
+#: negative predictor values above -ROUND_OFF rho_max are round-off (set to 0); below, an error
+ROUND_OFF = 1e-12
 #: Gaussian tail kept beyond the transport distance, in units of sqrt(gamma): exp(-20) is cut
 TAIL_SIGMAS = 4.5
 
@@ -496,6 +498,10 @@ def make_w2_step(transport, ux, uy, *, open_x=None, open_y=None):
 
     def w2_step(rho, *, D, floor, exit, rho_max, tau, h, speed, params, kernel=None, warm=None):
         star = transport(rho, ux, uy, tau, h, open_x=open_x, open_y=open_y)
+        low = float(star.min(initial=0.0))
+        if low < -ROUND_OFF * rho_max:
+            raise SinkhornError(f"the predictor left rho = {low:.3g} < 0 (tau above the transport's stable step?)")
+        star = np.where(star < 0.0, 0.0, star)  # round-off of the explicit predictor (its mass is round-off too)
         ex = np.asarray(exit, dtype=bool) & ~np.asarray(floor, dtype=bool)
         out = float(star[ex].sum() * h * h)
         star = np.where(ex, 0.0, star)

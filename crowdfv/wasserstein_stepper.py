@@ -2,8 +2,10 @@
 
 :class:`WassersteinStepper` is built by the simulation when the scene asks for a W2 step and
 replaces its transport + LCP step; everything else (outputs, time series, summary, the loop,
-evacuation times) is the simulation's own. The step size is ``run.tau`` (default
-``cfl h / speed`` for ``jko``; for ``w2-projection`` never above the transport's stable step).
+evacuation times) is the simulation's own. The step size is ``run.tau``, by default ``h / speed``
+for ``jko`` (which needs ``tau speed >= h / 2``: on the grid a move to the next cell costs ``h^2``
+and gains ``2 tau speed h``, so a packed crowd does not move below it) and the transport's stable
+step for ``w2-projection`` (never above it).
 
 >>> from crowdfv.scene import parse_scene
 >>> from crowdfv.simulation import Simulation
@@ -36,7 +38,13 @@ class WassersteinStepper:
         self.params = ws.SinkhornParams(epsilon=run.epsilon, tol=run.sinkhorn_tol, max_iter=run.sinkhorn_max_iter)
         self.speed = sim.scene.crowd.speed
         if run.step == "jko":
-            tau = run.tau if run.tau is not None else run.cfl * g.h / self.speed
+            tau = run.tau if run.tau is not None else g.h / self.speed
+            if tau * self.speed < 0.5 * g.h * (1 - 1e-9):
+                raise SceneError(sim.scene.source, "run.tau",
+                                 f"{tau:g} s moves {tau * self.speed:.3g} m per step, below half a cell "
+                                 f"({0.5 * g.h:.3g} m): on the grid a move to the next cell costs h^2 and gains "
+                                 f"2 tau speed h, so the packed crowd would not move; use run.tau >= "
+                                 f"{0.5 * g.h / self.speed:.3g}")
             self.fn = ws.jko
             self.transport_name = None  # the minimizing movement transports by itself
         else:

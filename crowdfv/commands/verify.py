@@ -17,6 +17,9 @@ def add_parser(sub):
     v.add_argument("--scheme", action="append", default=None, choices=("upwind", "muscl"),
                    help="only this scheme (repeatable)")
     v.add_argument("--csv", type=Path, default=None, help="also write the rows to this CSV file")
+    v.add_argument("--step", action="append", default=None, choices=("splitting", "jko", "w2-projection"),
+                   help="compare these time steps (repeatable) on coarse grids (crowdfv.wasserstein_study) "
+                        "instead of the schemes' study")
     return v
 
 
@@ -32,6 +35,25 @@ def main(args) -> int:
         print(f"  {r['case']} {r['scheme']} {r['study']} cells={r['cells']} cfl={r['cfl']}: {r['seconds']:.1f} s",
               file=sys.stderr, flush=True)
 
+    if args.step:
+        from ..wasserstein_study import STEP_LEVELS, format_rows, order_study
+
+        if args.case is None:
+            cases = list(STEP_LEVELS)
+        for c in cases:
+            if c not in STEP_LEVELS:
+                raise UsageError(f"crowdfv verify: --case {c!r}: no W2-step study; choose from {', '.join(STEP_LEVELS)}")
+
+        def progress(r):  # noqa: F811 - the step study's rows
+            print(f"  {r['case']} {r['step']} {r['study']} cells={r['cells']} tau={r['tau']:.4g}: {r['seconds']:.1f} s",
+                  file=sys.stderr, flush=True)
+
+        rows = order_study(quick=args.quick, cases=tuple(cases), steps=tuple(args.step), progress=progress)
+        print(format_rows(rows))
+        if args.csv is not None:
+            _write_csv(args.csv, rows, ["case", "step", "study", "cells", "h", "tau", "epsilon", "steps", "seconds",
+                                        *METRICS, *(f"order_{m}" for m in METRICS)])
+        return 0
     rows = convergence_study(quick=args.quick, cases=cases, schemes=tuple(args.scheme or ("upwind", "muscl")),
                              progress=progress)
     print(format_table(rows))
@@ -49,3 +71,15 @@ def main(args) -> int:
 
         atomic_write(args.csv, write)
     return 0
+
+
+def _write_csv(path, rows, cols):
+    from ..output import atomic_write
+
+    def write(tmp):
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+
+    atomic_write(path, write)

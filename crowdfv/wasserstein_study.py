@@ -1,0 +1,225 @@
+"""The W2 steps against the closed forms and on the speed-accuracy plane.
+
+- :func:`order_study`: every case of :mod:`crowdfv.verify` (wall, disk, annulus, corridor) with
+  ``run.step`` = splitting, jko, w2-projection on coarse grids (the W2 steps cost hundreds of
+  Sinkhorn iterations per step), under refinement of h (cfl 1) and of tau (cfl 1, 1/2 at the finer
+  grid); rows ``case, step, study, cells, h, tau, epsilon, <errors>, seconds`` and observed orders.
+- :func:`saturated_annulus`: the paper's own figure (section 5): the annulus ``a < r < R`` with
+  ``rho^0 = 1`` everywhere, ``D = r - a``; the error of the crowd's outer radius ``b(T)`` against the
+  ODE, for the 2-D JKO step on the grid and for the radial minimizing movement
+  (:func:`crowdfv.verification.annulus_recurrence`, exact in space), under refinement of tau.
+  The 2-D ``b`` is read off the mass: ``b^2 = a^2 + (R^2 - a^2) M(T) / M(0)``.
+- :func:`pareto_points`: (error, wall time) of the W2 steps on the annulus and on
+  ``examples/room.toml`` at small grids, in the rows of :func:`crowdfv.accuracy.measure`.
+
+``python -m crowdfv.wasserstein_study [orders|annulus|pareto] [--quick]`` prints the tables.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from . import verification as ref
+from . import wasserstein as ws
+from .grid import Grid
+from .verify import CASES, METRICS, run_case
+
+__all__ = ["order_study", "saturated_annulus", "pareto_points", "format_rows", "STEP_LEVELS"]
+
+#: cells across of the h study per case (the W2 steps allow at most wasserstein.MAX_CELLS cells)
+STEP_LEVELS = {"wall": (50, 100), "disk": (20, 40), "annulus": (20, 40), "corridor": (50, 100)}
+QUICK_LEVELS = {"wall": (25, 50), "disk": (12, 24), "annulus": (12, 24), "corridor": (25, 50)}
+STEPS = ("splitting", "jko", "w2-projection")
+
+
+def _orders(rows, key):
+    prev = {}
+    for r in rows:
+        k = (r["case"], r["step"], r["study"])
+        p = prev.get(k)
+        for m in METRICS:
+            o = math.nan
+            if p is not None and p[m] > 0 and r[m] > 0 and p[key] != r[key] and math.isfinite(p[m] + r[m]):
+                o = math.log(p[m] / r[m]) / math.log(p[key] / r[key])
+            r[f"order_{m}"] = o
+        prev[k] = r
+    return rows
+
+
+def order_study(*, cases=tuple(STEP_LEVELS), steps=STEPS, quick=False, epsilon=0.5, progress=None):
+    """Rows of the h and tau studies of each case and step (see the module docstring)."""
+    rows = []
+    for name in cases:
+        case = CASES[name]
+        levels = (QUICK_LEVELS if quick else STEP_LEVELS)[name]
+        for step in steps:
+            over = [f"run.step={step}", f"run.epsilon={epsilon!r}"]
+            # jko needs tau speed >= h/2 (see crowdfv.wasserstein_stepper): its tau study coarsens tau (h, 2h)
+            taus = (None, 0.5) if step != "jko" else (None, 2.0)
+            for study, runs in (("h", [(n, None) for n in levels]), ("tau", [(levels[-1], c) for c in taus])):
+                for n, c in runs:
+                    h = case.size / n
+                    extra = [] if c is None else ([f"run.tau={c * h!r}"] if step == "jko" else [])
+                    r = run_case(case, cells=n, cfl=1.0 if (c is None or step == "jko") else c,
+                                 overrides=over + extra)
+                    r.update(step=step, study=study, epsilon=epsilon if step != "splitting" else math.nan,
+                             tau=_t_end(case) / max(r["steps"], 1))
+                    rows.append(r)
+                    if progress:
+                        progress(r)
+    hs = _orders([r for r in rows if r["study"] == "h"], "h")
+    ts = _orders([r for r in rows if r["study"] == "tau"], "tau")
+    return hs + ts
+
+
+def _t_end(case):
+    from .scene import load_scene
+    from .verify import VERIFICATION_DIR
+
+    return load_scene(VERIFICATION_DIR / case.scene).run.t_end
+
+
+def _f(v, fmt="{:.3e}"):
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
+
+
+def format_rows(rows):
+    """The order study as a plain-text table."""
+    head = (f"{'case':9s} {'step':13s} {'study':5s} {'cells':>5s} {'h':>7s} {'tau':>8s} {'sec':>8s}  "
+            + "  ".join(f"{m:>9s} {'ord':>5s}" for m in METRICS))
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['case']:9s} {r['step']:13s} {r['study']:5s} {r['cells']:5d} {r['h']:7.4f} {r['tau']:8.5f} "
+                     f"{r['seconds']:8.2f}  "
+                     + "  ".join(f"{_f(r[m]):>9s} {_f(r['order_' + m], '{:.2f}'):>5s}" for m in METRICS))
+    return "\n".join(lines)
+
+
+def _annulus_grid(*, a, R, cells):
+    h = 2.0 * R / cells
+    x = -R + (np.arange(cells) + 0.5) * h
+    r = np.hypot(x[None, :], x[:, None])
+    floor = (r > a) & (r < R)
+    ex = r <= a
+    return Grid.from_masks(floor, ex, h=h, x0=-R, y0=-R), r
+
+
+def saturated_annulus(*, taus=(0.4, 0.2, 0.1), cells=40, T=1.0, a=1.0, R=2.0, epsilon=0.5, tol=1e-6,
+                      progress=None):
+    """The paper's figure: ``|b(T) - b_tau(T)|`` for ``rho^0 = 1`` under refinement of tau.
+
+    Returns rows ``tau, cells, h, epsilon, b_exact, b_jko2d, err_jko2d, b_radial, err_radial,
+    iterations, seconds`` with the observed orders ``order_jko2d``, ``order_radial``.
+    """
+    b_exact = float(ref.annulus_solution([T], rho0=1.0, a=a, radius=R).at([T])[0][0])
+    g, r = _annulus_grid(a=a, R=R, cells=cells)
+    D = np.where(g.floor, r - a, 0.0)
+    params = ws.SinkhornParams(epsilon=epsilon, tol=tol)
+    rows = []
+    for tau in taus:
+        n = int(round(T / tau))
+        rec = ref.annulus_recurrence(n, tau=tau, rho0=1.0, a=a, radius=R)
+        rho = np.where(g.floor, 1.0, 0.0)
+        m0 = rho.sum()
+        t0 = time.perf_counter()
+        warm = None
+        its = 0
+        for _ in range(n):
+            st = ws.jko(rho, D=D, floor=g.floor, exit=g.exit, rho_max=1.0, tau=tau, h=g.h, speed=1.0, params=params,
+                        warm=warm)
+            rho, warm = st.rho, st.potentials
+            its += st.iterations
+        secs = time.perf_counter() - t0
+        b2d = math.sqrt(a * a + (R * R - a * a) * rho.sum() / m0)
+        row = {"tau": tau, "cells": cells, "h": g.h, "epsilon": epsilon, "b_exact": b_exact, "b_jko2d": b2d,
+               "err_jko2d": abs(b2d - b_exact), "b_radial": float(rec.front[-1]),
+               "err_radial": abs(float(rec.front[-1]) - b_exact), "iterations": its, "seconds": secs}
+        rows.append(row)
+        if progress:
+            progress(row)
+    for k, row in enumerate(rows):
+        for key in ("jko2d", "radial"):
+            o = math.nan
+            if k:
+                p = rows[k - 1]
+                o = math.log(p[f"err_{key}"] / row[f"err_{key}"]) / math.log(p["tau"] / row["tau"])
+            row[f"order_{key}"] = o
+    return rows
+
+
+def pareto_points(*, scenes=("annulus", "room"), cells=None, steps=("jko", "w2-projection"), epsilon=0.5,
+                  room_t_end=10.0, progress=None):
+    """(error, wall time) rows of the W2 steps, as :func:`crowdfv.accuracy.measure` has them.
+
+    The annulus against the ODE, the room (``t_end`` shortened to ``room_t_end``) against a
+    ``muscl``/MC run at cell 0.05 m, cfl 0.5. ``scheme`` is ``jko`` or ``w2-projection``.
+    """
+    from . import accuracy as acc
+
+    cells = cells or {"annulus": (20, 40), "room": (41,)}
+    out = []
+    for name in scenes:
+        cfg = dict(acc.CONFIGS[name])
+        every = cfg.get("every", 0.05)
+        if name == "room":
+            cfg["t_end"] = room_t_end
+            fine = 204
+            ts, frac_ref, _, _ = acc._evacuation_curve(acc._scene(cfg, fine, acc.Scheme("muscl", "mc"), 0.5), every)
+
+            def reference(_ts, frac=frac_ref):
+                return frac
+        else:
+            base = acc.load_scene(cfg["path"])
+
+            def reference(ts, base=base):
+                sol = ref.annulus_solution(ts, rho0=base.crowd.group[0].density, a=base.domain.exit[0].shape.r,
+                                           radius=base.domain.floor[0].r)
+                return sol.evacuated_fraction
+        for step in steps:
+            for n in cells[name]:
+                scene = acc._scene(cfg, n, acc.Scheme("upwind"), 1.0)
+                scene = scene.replace(run__step=step, run__epsilon=epsilon)
+                ts, frac, secs, nsteps = acc._evacuation_curve(scene, every)
+                row = {"scene": name, "scheme": step, "limiter": "", "cells_across": n, "cell": scene.domain.cell,
+                       "cfl": scene.run.cfl, "steps": nsteps, "seconds": secs,
+                       "error": float(np.max(np.abs(frac - reference(ts))))}
+                out.append(row)
+                if progress:
+                    progress(row)
+    return out
+
+
+def main(argv=None):
+    argv = list(sys.argv[1:] if argv is None else argv)
+    quick = "--quick" in argv
+    what = [a for a in argv if not a.startswith("--")] or ["orders"]
+
+    def progress(r):
+        print("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()
+                               if not k.startswith("order")), file=sys.stderr, flush=True)
+
+    if "orders" in what:
+        print(format_rows(order_study(quick=quick, progress=progress)))
+    if "annulus" in what:
+        rows = saturated_annulus(cells=40, taus=(0.4, 0.2) if quick else (0.4, 0.2, 0.1), progress=progress)
+        print(f"{'tau':>6s} {'cells':>5s} {'b(T)':>8s} {'b 2-D JKO':>10s} {'err':>9s} {'ord':>5s} "
+              f"{'b radial':>9s} {'err':>9s} {'ord':>5s} {'its':>6s} {'sec':>7s}")
+        for r in rows:
+            print(f"{r['tau']:6.3f} {r['cells']:5d} {r['b_exact']:8.5f} {r['b_jko2d']:10.5f} {r['err_jko2d']:9.3e} "
+                  f"{_f(r['order_jko2d'], '{:.2f}'):>5s} {r['b_radial']:9.5f} {r['err_radial']:9.3e} "
+                  f"{_f(r['order_radial'], '{:.2f}'):>5s} {r['iterations']:6d} {r['seconds']:7.2f}")
+    if "pareto" in what:
+        rows = pareto_points(cells={"annulus": (20,), "room": (41,)} if quick else None, progress=progress)
+        print(f"{'scene':8s} {'step':14s} {'cells':>5s} {'steps':>6s} {'sec':>8s} {'error':>9s}")
+        for r in rows:
+            print(f"{r['scene']:8s} {r['scheme']:14s} {r['cells_across']:5d} {r['steps']:6d} {r['seconds']:8.2f} "
+                  f"{r['error']:9.3e}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

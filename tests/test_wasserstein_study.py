@@ -1,0 +1,37 @@
+"""The W2 steps against the closed forms (coarse grids; the full tables: python -m crowdfv.wasserstein_study)."""
+
+import math
+
+import pytest
+
+from crowdfv.verify import CASES, run_case
+from crowdfv.wasserstein_study import format_rows, saturated_annulus
+
+
+def test_saturated_annulus_follows_the_papers_radial_scheme():
+    """rho^0 = 1: the 2-D JKO step's b(T) is the radial minimizing movement's to a fraction of its time error."""
+    (row,) = saturated_annulus(taus=(0.4,), cells=20, T=0.8)
+    assert abs(row["b_jko2d"] - row["b_radial"]) < 0.02  # h = 0.2
+    assert row["err_radial"] > 3 * abs(row["b_jko2d"] - row["b_radial"])  # the time error dominates
+
+
+@pytest.mark.slow
+def test_saturated_annulus_order_in_tau():
+    rows = saturated_annulus(taus=(0.4, 0.2, 0.1), cells=40)
+    for r in rows:
+        assert abs(r["b_jko2d"] - r["b_radial"]) < 0.03
+    assert all(0.8 < r["order_radial"] < 1.3 for r in rows[1:])
+    assert rows[-1]["err_jko2d"] < 0.3 * rows[0]["err_jko2d"]
+
+
+@pytest.mark.parametrize("step", ["jko", "w2-projection"])
+def test_annulus_evacuation_converges_in_h(step):
+    errs = []
+    for n in (12, 24):
+        r = run_case(CASES["annulus"], cells=n, cfl=1.0, overrides=[f"run.step={step}"])
+        errs.append(r["evac"])
+        r.update(step=step, study="h", tau=1.0, order_L1=math.nan, order_front=math.nan, order_evac=math.nan,
+                 order_W1=math.nan)
+        assert step in format_rows([r])
+    assert errs[1] < 0.75 * errs[0]  # first order would be 0.5
+    assert errs[1] < 0.2  # 12 and 24 cells across: the exit disk is 1-2 cells wide (0.028 at 40 cells)
