@@ -524,6 +524,8 @@ class Simulation:
 
         state = {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
         state["lcp_cache"] = copy.deepcopy(self._lcp_cache(build=False))
+        if self._stepper is not None:  # the W2 step's warm start
+            state["w2_warm"] = copy.deepcopy(self._stepper.warm)
         return state
 
     def _lcp_cache(self, *, build):
@@ -541,6 +543,8 @@ class Simulation:
             raise ValueError(f"the saved state is on a {np.shape(state['rho'])} grid, this one is {self.grid.shape}")
         for k in self._STATE:
             setattr(self, k, copy.deepcopy(state[k]))
+        if self._stepper is not None:
+            self._stepper.warm = copy.deepcopy(state.get("w2_warm"))
         saved = state.get("lcp_cache") or {}
         if saved or self._lcp_cache(build=False):
             cache = self._lcp_cache(build=True)

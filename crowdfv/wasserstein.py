@@ -107,10 +107,6 @@ ROUND_OFF = 1e-12
 TAIL_SIGMAS = 4.5
 
 
-#: over-relaxation of the b update (1: plain Sinkhorn); 1.7 took about 40 % fewer iterations than 1
-_OMEGA = 1.7
-
-
 class SinkhornError(RuntimeError):
     """The entropic step did not converge, or its kernel was too short for the transport."""
 
@@ -349,7 +345,7 @@ def _check_inputs(rho, floor, exit, rho_max, tau, h):
         raise ValueError("rho must be 0 off the floor")
 
 
-def _sinkhorn(m, pot, kappa, kernel, *, tol_abs, max_iter, warm, omega=1.0):
+def _sinkhorn(m, pot, kappa, kernel, *, tol_abs, max_iter, warm):
     """Log-domain Sinkhorn of ``min <c, pi> + gamma KL + sum_j pot_j q_j, pi 1 = m, q <= kappa``.
 
     Returns ``(q, f, g, iterations, residual)``; ``q`` the plan's target marginal
@@ -377,11 +373,7 @@ def _sinkhorn(m, pot, kappa, kernel, *, tol_abs, max_iter, warm, omega=1.0):
             raise SinkhornError(f"the Sinkhorn iteration broke down (non-finite plan) at iteration {it}")
         if res <= tol_abs:
             return q, f, g, it, res
-        if omega == 1.0:
-            g = g_new
-        else:  # over-relaxation (Thibault et al. 2017) of the b update: the same fixed point, fewer iterations
-            with np.errstate(invalid="ignore"):
-                g = np.where(np.isfinite(g) & np.isfinite(g_new), g + omega * (g_new - g), g_new)
+        g = g_new
     raise SinkhornError(f"Sinkhorn did not converge in {max_iter} iterations (residual {res / tol_abs:.3g} x tol); "
                         f"raise run.sinkhorn_max_iter or run.epsilon")
 
@@ -443,7 +435,7 @@ def jko(rho, *, D, floor, exit, rho_max, tau, h, speed, params, kernel=None, war
     if warm is not None:  # potentials scale with tau (f ~ 2 tau speed D): rescale the last step's
         g0 = warm[1] * (tau / warm[2])
     q, f, g, its, res = _sinkhorn(m, pot, kappa, kernel, tol_abs=params.tol * rho_max * cell,
-                                  max_iter=params.max_iter, warm=g0, omega=_OMEGA)
+                                  max_iter=params.max_iter, warm=g0)
     rim = kernel.rim_mass(f / gam, g / gam) / total
     if rim > params.tol:
         raise SinkhornError(f"the transport reaches the kernel's truncation ({kernel.w} cells, {rim:.2g} of the mass "

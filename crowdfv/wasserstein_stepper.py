@@ -3,8 +3,10 @@
 :class:`WassersteinStepper` is built by the simulation when the scene asks for a W2 step and
 replaces its transport + LCP step; everything else (outputs, time series, summary, the loop,
 evacuation times) is the simulation's own. The step size is ``run.tau``, by default ``h / speed``
-for ``jko`` (which needs ``tau speed >= h / 2``: on the grid a move to the next cell costs ``h^2``
-and gains ``2 tau speed h``, so a packed crowd does not move below it) and the transport's stable
+for ``jko`` (which needs ``tau speed >= h``: on the grid a move to the next cell costs ``h^2``
+and gains ``2 tau speed h``, so a packed crowd does not move below half a cell per step, and
+crawls below one: measured on the annulus, max evacuation error 0.34 at ``tau speed = h / 2``
+against 0.03 at ``h``) and the transport's stable
 step for ``w2-projection`` (never above it).
 
 >>> from crowdfv.scene import parse_scene
@@ -39,12 +41,17 @@ class WassersteinStepper:
         self.speed = sim.scene.crowd.speed
         if run.step == "jko":
             tau = run.tau if run.tau is not None else g.h / self.speed
-            if tau * self.speed < 0.5 * g.h * (1 - 1e-9):
+            if tau * self.speed < g.h * (1 - 1e-9):
                 raise SceneError(sim.scene.source, "run.tau",
-                                 f"{tau:g} s moves {tau * self.speed:.3g} m per step, below half a cell "
-                                 f"({0.5 * g.h:.3g} m): on the grid a move to the next cell costs h^2 and gains "
-                                 f"2 tau speed h, so the packed crowd would not move; use run.tau >= "
-                                 f"{0.5 * g.h / self.speed:.3g}")
+                                 f"{tau:g} s walks {tau * self.speed:.3g} m per step, less than a cell "
+                                 f"({g.h:.3g} m): on the grid a move to the next cell costs h^2 and gains "
+                                 f"2 tau speed h, so below half a cell a packed crowd does not move and below one "
+                                 f"it crawls; use run.tau >= {g.h / self.speed:.3g}")
+            if run.output_every * self.speed < g.h * (1 - 1e-9):
+                raise SceneError(sim.scene.source, "run.output_every",
+                                 f"{run.output_every:g} s: the jko steps land on every output, and a step shorter "
+                                 f"than a cell's walk ({g.h / self.speed:.3g} s) holds a packed crowd back; "
+                                 f"use run.output_every >= {g.h / self.speed:.3g}")
             self.fn = ws.jko
             self.transport_name = None  # the minimizing movement transports by itself
         else:

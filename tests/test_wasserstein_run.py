@@ -91,3 +91,25 @@ def test_capacities_need_the_splitting():
         parse_scene({"domain": {"bounds": [0, 0, 3, 1.5], "cell": 0.1,
                                 "exit": [{"rect": [2.9, 0.5, 3.0, 1.0], "capacity": 1.3}]},
                      "run": {"t_end": 1.0, "step": "w2-projection"}})
+
+
+@pytest.mark.parametrize("run, key", [(dict(step="jko", tau=0.05), "run.tau"),
+                                      (dict(step="jko", output_every=0.05), "run.output_every")])
+def test_jko_steps_below_a_cell_are_refused(run, key):
+    with pytest.raises(SceneError, match=key.replace(".", r"\.") + ": .*a cell"):
+        Simulation(scene(**run))
+
+
+def test_a_restored_jko_run_continues_bit_for_bit():
+    sc = scene(step="jko")
+    a = Simulation(sc)
+    a.advance_to(0.2)
+    saved = a.state()
+    a.advance_to(0.4)
+    b = Simulation(sc)
+    b.restore(saved)
+    b.advance_to(0.4)
+    assert np.array_equal(a.rho, b.rho) and a.evacuated == b.evacuated
+    timed = ("sinkhorn_seconds",)
+    assert {k: v for k, v in a.counters.items() if k not in timed} == {k: v for k, v in b.counters.items()
+                                                                      if k not in timed}

@@ -27,11 +27,11 @@ def test_saturated_annulus_order_in_tau():
 @pytest.mark.parametrize("step", ["jko", "w2-projection"])
 def test_annulus_evacuation_converges_in_h(step):
     errs = []
-    for n in (12, 24):
-        r = run_case(CASES["annulus"], cells=n, cfl=1.0, overrides=[f"run.step={step}"])
+    for n in (16, 32):  # outputs every 0.125 s: jko steps walk at least a cell (h = 0.125, 0.0625)
+        r = run_case(CASES["annulus"], cells=n, cfl=1.0, overrides=[f"run.step={step}", "run.output_every=0.125"])
         errs.append(r["evac"])
         r.update(step=step, study="h", tau=1.0, order_L1=math.nan, order_front=math.nan, order_evac=math.nan,
                  order_W1=math.nan)
         assert step in format_rows([r])
     assert errs[1] < 0.75 * errs[0]  # first order would be 0.5
-    assert errs[1] < 0.2  # 12 and 24 cells across: the exit disk is 1-2 cells wide (0.028 at 40 cells)
+    assert errs[1] < 0.1  # the exit disk is 1.6 and 3.2 cells wide
