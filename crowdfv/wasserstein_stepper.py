@@ -2,7 +2,8 @@
 
 :class:`WassersteinStepper` is built by the simulation when the scene asks for a W2 step and
 replaces its transport + LCP step; everything else (outputs, time series, summary, the loop,
-evacuation times) is the simulation's own. The step size is ``run.tau``, by default ``h / speed``
+evacuation times) is the simulation's own. The step size is ``run.tau`` (for ``jko`` made a divisor
+of ``run.output_every``, rounding up, so that every step walks as far as asked), by default ``h / speed``
 for ``jko`` (which needs ``tau speed >= h``: on the grid a move to the next cell costs ``h^2``
 and gains ``2 tau speed h``, so a packed crowd does not move below half a cell per step, and
 crawls below one: measured on the annulus, max evacuation error 0.34 at ``tau speed = h / 2``
@@ -41,6 +42,9 @@ class WassersteinStepper:
         self.speed = sim.scene.crowd.speed
         if run.step == "jko":
             tau = run.tau if run.tau is not None else g.h / self.speed
+            if tau * self.speed >= g.h * (1 - 1e-9) and run.output_every >= tau:
+                # the steps land on every output: the largest step <= output_every / k that is >= tau
+                tau = run.output_every / max(1, math.floor(run.output_every / tau * (1 + 1e-12)))
             if tau * self.speed < g.h * (1 - 1e-9):
                 raise SceneError(sim.scene.source, "run.tau",
                                  f"{tau:g} s walks {tau * self.speed:.3g} m per step, less than a cell "

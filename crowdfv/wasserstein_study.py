@@ -157,10 +157,12 @@ def pareto_points(*, scenes=("annulus", "room"), cells=None, steps=("jko", "w2-p
 
     The annulus against the ODE, the room (``t_end`` shortened to ``room_t_end``) against a
     ``muscl``/MC run at cell 0.05 m, cfl 0.5. ``scheme`` is ``jko`` or ``w2-projection``.
+    ``cells``: cells across per scene, or per ``(scene, step)``.
     """
     from . import accuracy as acc
 
-    cells = cells or {"annulus": (20, 40), "room": (41,)}
+    # jko needs its steps (here the 0.05 s sampling of the annulus) to walk at least a cell: 40 cells and up
+    cells = cells or {("annulus", "jko"): (40, 80), ("annulus", "w2-projection"): (20, 40), "room": (41,)}
     out = []
     for name in scenes:
         cfg = dict(acc.CONFIGS[name])
@@ -180,7 +182,7 @@ def pareto_points(*, scenes=("annulus", "room"), cells=None, steps=("jko", "w2-p
                                            radius=base.domain.floor[0].r)
                 return sol.evacuated_fraction
         for step in steps:
-            for n in cells[name]:
+            for n in cells.get((name, step), cells.get(name, ())):
                 scene = acc._scene(cfg, n, acc.Scheme("upwind"), 1.0)
                 scene = scene.replace(run__step=step, run__epsilon=epsilon)
                 ts, frac, secs, nsteps = acc._evacuation_curve(scene, every)
@@ -213,7 +215,8 @@ def main(argv=None):
                   f"{_f(r['order_jko2d'], '{:.2f}'):>5s} {r['b_radial']:9.5f} {r['err_radial']:9.3e} "
                   f"{_f(r['order_radial'], '{:.2f}'):>5s} {r['iterations']:6d} {r['seconds']:7.2f}")
     if "pareto" in what:
-        rows = pareto_points(cells={"annulus": (20,), "room": (41,)} if quick else None, progress=progress)
+        rows = pareto_points(cells={("annulus", "jko"): (40,), ("annulus", "w2-projection"): (20,), "room": (41,)}
+                             if quick else None, progress=progress)
         print(f"{'scene':8s} {'step':14s} {'cells':>5s} {'steps':>6s} {'sec':>8s} {'error':>9s}")
         for r in rows:
             print(f"{r['scene']:8s} {r['scheme']:14s} {r['cells_across']:5d} {r['steps']:6d} {r['seconds']:8.2f} "
