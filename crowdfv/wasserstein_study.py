@@ -12,7 +12,9 @@
 - :func:`pareto_points`: (error, wall time) of the W2 steps on the annulus and on
   ``examples/room.toml`` at small grids, in the rows of :func:`crowdfv.accuracy.measure`.
 
-``python -m crowdfv.wasserstein_study [orders|annulus|pareto] [--quick]`` prints the tables.
+- :func:`annulus_h`: the annulus at 16-48 cells across for each step (W1, evacuation, L1).
+
+``python -m crowdfv.wasserstein_study [orders|annulus|annulus-h|pareto] [--quick]`` prints the tables.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from . import wasserstein as ws
 from .grid import Grid
 from .verify import CASES, METRICS, run_case
 
-__all__ = ["order_study", "saturated_annulus", "pareto_points", "format_rows", "STEP_LEVELS"]
+__all__ = ["order_study", "saturated_annulus", "annulus_h", "pareto_points", "format_rows", "STEP_LEVELS"]
 
 #: cells across of the h study per case (the W2 steps allow at most wasserstein.MAX_CELLS cells)
 STEP_LEVELS = {"wall": (50, 100), "disk": (20, 40), "annulus": (20, 40), "corridor": (50, 100)}
@@ -64,6 +66,8 @@ def order_study(*, cases=tuple(STEP_LEVELS), steps=STEPS, quick=False, epsilon=0
                 for n, c in runs:
                     h = case.size / n
                     extra = [] if c is None else ([f"run.tau={c * h!r}"] if step == "jko" else [])
+                    if step == "jko":
+                        extra.append(f"run.output_every={_jko_output_every(case, (c or 1.0) * h)!r}")
                     r = run_case(case, cells=n, cfl=1.0 if (c is None or step == "jko") else c,
                                  overrides=over + extra)
                     r.update(step=step, study=study, epsilon=epsilon if step != "splitting" else math.nan,
@@ -74,6 +78,38 @@ def order_study(*, cases=tuple(STEP_LEVELS), steps=STEPS, quick=False, epsilon=0
     hs = _orders([r for r in rows if r["study"] == "h"], "h")
     ts = _orders([r for r in rows if r["study"] == "tau"], "tau")
     return hs + ts
+
+
+def annulus_h(*, cells=(16, 24, 32, 48), steps=STEPS, progress=None):
+    """The annulus under refinement of h for each step, outputs every 0.125 s (so that jko steps walk a cell).
+
+    Rows of :func:`crowdfv.verify.run_case` plus ``step``.
+    """
+    rows = []
+    for step in steps:
+        for n in cells:
+            if step == "w2-projection" and n > 32:
+                continue  # minutes per run
+            r = run_case(CASES["annulus"], cells=n, cfl=1.0, overrides=[f"run.step={step}", "run.output_every=0.125"])
+            r["step"] = step
+            rows.append(r)
+            if progress:
+                progress(r)
+    return rows
+
+
+def _jko_output_every(case, tau):
+    """The case's output interval, coarsened (x 2, 2.5, 5, 10, 20) to at least ``tau`` with ``t_end`` and the
+    field errors' time still on outputs (jko steps walk at least a cell and land on every output)."""
+    from .scene import load_scene
+    from .verify import VERIFICATION_DIR
+
+    run = load_scene(VERIFICATION_DIR / case.scene).run
+    for k in (1, 2, 2.5, 5, 10, 20):
+        o = run.output_every * k
+        if o >= tau * (1 - 1e-9) and all(abs(t / o - round(t / o)) < 1e-9 for t in (run.t_end, case.t_eval or 0.0)):
+            return o
+    return run.t_end
 
 
 def _t_end(case):
@@ -214,6 +250,11 @@ def main(argv=None):
             print(f"{r['tau']:6.3f} {r['cells']:5d} {r['b_exact']:8.5f} {r['b_jko2d']:10.5f} {r['err_jko2d']:9.3e} "
                   f"{_f(r['order_jko2d'], '{:.2f}'):>5s} {r['b_radial']:9.5f} {r['err_radial']:9.3e} "
                   f"{_f(r['order_radial'], '{:.2f}'):>5s} {r['iterations']:6d} {r['seconds']:7.2f}")
+    if "annulus-h" in what:
+        print(f"{'step':14s} {'cells':>5s} {'steps':>6s} {'sec':>7s} {'W1':>9s} {'evac':>9s} {'L1':>9s}")
+        for r in annulus_h(progress=progress):
+            print(f"{r['step']:14s} {r['cells']:5d} {r['steps']:6d} {r['seconds']:7.2f} {r['W1']:9.3e} {r['evac']:9.3e} "
+                  f"{r['L1']:9.3e}")
     if "pareto" in what:
         rows = pareto_points(cells={("annulus", "jko"): (40,), ("annulus", "w2-projection"): (20,), "room": (41,)}
                              if quick else None, progress=progress)

@@ -113,3 +113,9 @@ def test_a_restored_jko_run_continues_bit_for_bit():
     timed = ("sinkhorn_seconds",)
     assert {k: v for k, v in a.counters.items() if k not in timed} == {k: v for k, v in b.counters.items()
                                                                       if k not in timed}
+
+
+def test_verify_step_rejects_a_case_without_a_step_study(capsys):
+    assert main(["verify", "--step", "jko", "--case", "funnel"]) == 2
+    err = capsys.readouterr().err
+    assert "--case 'funnel': no W2-step study" in err and err.count("\n") == 1
