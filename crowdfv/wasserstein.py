@@ -53,7 +53,7 @@ diffusion of first-order upwind (``speed h (1 - cfl) / 2``): the steps are first
 A ``gamma`` that does not shrink with ``h`` (a fixed ``gamma``, or ``gamma ~ h^2`` at fixed ``tau``)
 leaves an ``O(1)`` diffusion ``gamma / (4 tau)``; ``gamma`` must be ``o(h tau)`` for the bias to
 fall faster than ``h``. Cost: Sinkhorn needs more iterations as ``epsilon`` falls
-(:func:`crowdfv.wasserstein_study.epsilon_sweep` measures them), each iteration two kernel
+(:func:`crowdfv.wasserstein_study.epsilon_sweep` measures bias against cost on the annulus), each iteration two kernel
 products of ``2 (2w + 1)`` (separable) or ``(2w + 1)^2`` (stencil) terms per cell.
 
 POT (``pot`` on PyPI) was not used: its convolutional solvers compute barycenters of square

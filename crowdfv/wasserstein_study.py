@@ -13,8 +13,9 @@
   ``examples/room.toml`` at small grids, in the rows of :func:`crowdfv.accuracy.measure`.
 
 - :func:`annulus_h`: the annulus at 16-48 cells across for each step (W1, evacuation, L1).
+- :func:`epsilon_sweep`: the annulus at one grid for several ``epsilon`` (bias against cost).
 
-``python -m crowdfv.wasserstein_study [orders|annulus|annulus-h|pareto] [--quick]`` prints the tables.
+``python -m crowdfv.wasserstein_study [orders|annulus|annulus-h|epsilon|pareto] [--quick]`` prints the tables.
 """
 
 from __future__ import annotations
@@ -28,13 +29,16 @@ import numpy as np
 from . import verification as ref
 from . import wasserstein as ws
 from .grid import Grid
+from .scene import SceneError
+from .simulation import SolverError
 from .verify import CASES, METRICS, run_case
 
-__all__ = ["order_study", "saturated_annulus", "annulus_h", "pareto_points", "format_rows", "STEP_LEVELS"]
+__all__ = ["order_study", "saturated_annulus", "annulus_h", "epsilon_sweep", "pareto_points", "format_rows", "STEP_LEVELS"]
 
 #: cells across of the h study per case (the W2 steps allow at most wasserstein.MAX_CELLS cells)
-STEP_LEVELS = {"wall": (50, 100), "disk": (20, 40), "annulus": (20, 40), "corridor": (50, 100)}
-QUICK_LEVELS = {"wall": (25, 50), "disk": (12, 24), "annulus": (12, 24), "corridor": (25, 50)}
+STEP_LEVELS = {"wall": (50, 100), "disk": (20, 40), "annulus": (20, 40), "corridor": (100, 200)}
+#: (the corridor's 0.1 m exit needs cells of 0.1 m or less)
+QUICK_LEVELS = {"wall": (25, 50), "disk": (12, 24), "annulus": (12, 24), "corridor": (100, 200)}
 STEPS = ("splitting", "jko", "w2-projection")
 
 
@@ -68,10 +72,14 @@ def order_study(*, cases=tuple(STEP_LEVELS), steps=STEPS, quick=False, epsilon=0
                     extra = [] if c is None else ([f"run.tau={c * h!r}"] if step == "jko" else [])
                     if step == "jko":
                         extra.append(f"run.output_every={_jko_output_every(case, (c or 1.0) * h)!r}")
-                    r = run_case(case, cells=n, cfl=1.0 if (c is None or step == "jko") else c,
-                                 overrides=over + extra)
+                    try:
+                        r = run_case(case, cells=n, cfl=1.0 if (c is None or step == "jko") else c,
+                                     overrides=over + extra)
+                    except (SolverError, SceneError) as err:  # a row that says so, not a table that stops
+                        r = {"case": name, "scheme": "upwind", "cells": n, "h": h, "cfl": 1.0, "steps": 0,
+                             "seconds": math.nan, **{m: math.nan for m in METRICS}, "failed": str(err)}
                     r.update(step=step, study=study, epsilon=epsilon if step != "splitting" else math.nan,
-                             tau=_t_end(case) / max(r["steps"], 1))
+                             tau=_t_end(case) / r["steps"] if r["steps"] else (c or 1.0) * h)
                     rows.append(r)
                     if progress:
                         progress(r)
@@ -95,6 +103,19 @@ def annulus_h(*, cells=(16, 24, 32, 48), steps=STEPS, progress=None):
             rows.append(r)
             if progress:
                 progress(r)
+    return rows
+
+
+def epsilon_sweep(*, epsilons=(0.25, 0.5, 1.0, 2.0), cells=24, step="jko", progress=None):
+    """The annulus (outputs every 0.125 s) at one grid for several ``run.epsilon``: errors, iterations, time."""
+    rows = []
+    for eps in epsilons:
+        r = run_case(CASES["annulus"], cells=cells, cfl=1.0,
+                     overrides=[f"run.step={step}", "run.output_every=0.125", f"run.epsilon={eps!r}"])
+        r.update(step=step, epsilon=eps)
+        rows.append(r)
+        if progress:
+            progress(r)
     return rows
 
 
@@ -130,8 +151,9 @@ def format_rows(rows):
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(f"{r['case']:9s} {r['step']:13s} {r['study']:5s} {r['cells']:5d} {r['h']:7.4f} {r['tau']:8.5f} "
-                     f"{r['seconds']:8.2f}  "
-                     + "  ".join(f"{_f(r[m]):>9s} {_f(r['order_' + m], '{:.2f}'):>5s}" for m in METRICS))
+                     f"{_f(r['seconds'], '{:.2f}'):>8s}  "
+                     + "  ".join(f"{_f(r[m]):>9s} {_f(r['order_' + m], '{:.2f}'):>5s}" for m in METRICS)
+            + (f"  FAILED: {r['failed']}" if r.get("failed") else ""))
     return "\n".join(lines)
 
 
@@ -233,6 +255,7 @@ def pareto_points(*, scenes=("annulus", "room"), cells=None, steps=("jko", "w2-p
 
 def main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
+    cases = [a.split("=", 1)[1] for a in argv if a.startswith("--case=")] or list(STEP_LEVELS)
     quick = "--quick" in argv
     what = [a for a in argv if not a.startswith("--")] or ["orders"]
 
@@ -241,7 +264,7 @@ def main(argv=None):
                                if not k.startswith("order")), file=sys.stderr, flush=True)
 
     if "orders" in what:
-        print(format_rows(order_study(quick=quick, progress=progress)))
+        print(format_rows(order_study(quick=quick, cases=tuple(cases), progress=progress)))
     if "annulus" in what:
         rows = saturated_annulus(cells=40, taus=(0.4, 0.2) if quick else (0.4, 0.2, 0.1), progress=progress)
         print(f"{'tau':>6s} {'cells':>5s} {'b(T)':>8s} {'b 2-D JKO':>10s} {'err':>9s} {'ord':>5s} "
@@ -255,6 +278,11 @@ def main(argv=None):
         for r in annulus_h(progress=progress):
             print(f"{r['step']:14s} {r['cells']:5d} {r['steps']:6d} {r['seconds']:7.2f} {r['W1']:9.3e} {r['evac']:9.3e} "
                   f"{r['L1']:9.3e}")
+    if "epsilon" in what:
+        print(f"{'step':6s} {'epsilon':>7s} {'cells':>5s} {'sec':>7s} {'W1':>9s} {'evac':>9s}")
+        for r in epsilon_sweep(progress=progress):
+            print(f"{r['step']:6s} {r['epsilon']:7.3g} {r['cells']:5d} {r['seconds']:7.2f} {r['W1']:9.3e} "
+                  f"{r['evac']:9.3e}")
     if "pareto" in what:
         rows = pareto_points(cells={("annulus", "jko"): (40,), ("annulus", "w2-projection"): (20,), "room": (41,)}
                              if quick else None, progress=progress)
