@@ -35,12 +35,15 @@ finer grid: one person in a 3 x 3 window of 0.4 m cells is 1 / 1.44 m^2.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from . import __version__
+from .output import TABLE, write_json, write_table
+from .simulation import simulate
 
 __all__ = ["compare_scene", "coarse_grained_density", "ComparisonResult", "run_comparison", "comparison_table",
            "write_comparison", "COMPARISON_COLUMNS", "EVACUATION_KEYS"]
@@ -143,10 +146,11 @@ class ComparisonResult:
 def comparison_table(t_fv, evacuated_fv, t_ca, evacuated_ca_runs):
     """Columns of ``comparison.csv`` on the continuum's output times.
 
-    The automaton's rows sit at its step times (the first step at or after
-    each output time); its mean and sample standard deviation (``ddof = 1``,
-    0 for one run) over the runs are interpolated linearly onto ``t_fv``
-    (held constant past its last row). ``difference = evacuated_fv -
+    The automaton's rows sit at the continuum's output times when both run
+    the same scene (:func:`baselines.ca.run_ca`); its mean and sample
+    standard deviation (``ddof = 1``, 0 for one run) over the runs are
+    interpolated linearly onto ``t_fv`` (the identity on equal times; held
+    constant past its last row). ``difference = evacuated_fv -
     evacuated_ca_mean`` (persons).
 
     >>> tab = comparison_table([0.0, 1.0, 2.0], [0.0, 1.0, 3.0], [0.0, 1.2, 2.4], [[0, 2, 2], [0, 0, 2]])
@@ -202,9 +206,6 @@ def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_han
 
     from baselines import ca as ca_mod
 
-    from . import __version__
-    from .simulation import simulate
-
     out = Path(out_dir)
     t0 = time.perf_counter()
     fv = simulate(scene, out_dir=out / "fv", handlers=fv_handlers, progress=progress)
@@ -250,7 +251,10 @@ def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_han
             "std": "sample standard deviation (ddof = 1); null for a single run",
         },
         "difference": _difference_stats(table, m0),
-        "initial": {"fv_mass": m0, "ca_persons_mean": float(np.mean(persons))},
+        "initial": {"fv_mass": m0, "ca_persons": persons[0] if len(set(persons)) == 1 else persons,
+                    "ca_persons_mean": float(np.mean(persons)),
+                    "placement": "the automaton places the continuum's initial mass rounded half up to a whole "
+                                 "person, floor(fv_mass + 1/2), in every run; only where they stand is random"},
         "parameters": {
             "rho_max": scene.crowd.max_density,
             "rho_max_source": (notes or {}).get("rho_max_source"),
@@ -264,8 +268,8 @@ def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_han
             "t_end": scene.run.t_end,
             "scene": scene.to_dict(),
         },
-        "interpolation": "the automaton's rows (at its step times) are interpolated linearly onto the continuum's "
-                         "output times",
+        "interpolation": "the automaton's rows are at the continuum's output times (each holds the state after its "
+                         "last step at or before that time); other times are interpolated linearly",
         "wall_seconds": {"fv": t_fv_wall, "ca": t_ca_wall},
         "outputs": {"fv": "fv/", "ca": "ca/", "table": "comparison.csv"},
     }
@@ -275,11 +279,9 @@ def run_comparison(scene, *, out_dir, runs=1, notes=None, fv_handlers=(), ca_han
 
 def write_comparison(out_dir, table, summary):
     """Write ``comparison.csv`` (columns :data:`COMPARISON_COLUMNS`) and ``comparison.json`` atomically."""
-    from baselines._io import write_csv, write_json
-
     out = Path(out_dir)
     csv_path, json_path = out / "comparison.csv", out / "comparison.json"
-    write_csv(csv_path, COMPARISON_COLUMNS, zip(*(table[c] for c in COMPARISON_COLUMNS)))
+    write_table(csv_path, COMPARISON_COLUMNS, zip(*(table[c] for c in COMPARISON_COLUMNS)), style=TABLE)
     write_json(json_path, _finite(summary))
     return {"csv": csv_path, "json": json_path}
 
@@ -293,11 +295,3 @@ def _finite(obj):
     if isinstance(obj, (float, np.floating)) and not math.isfinite(float(obj)):
         return None
     return obj
-
-
-def read_comparison(out_dir):
-    """``(table, summary)`` of a ``crowdfv compare`` folder."""
-    from .output import read_timeseries
-
-    out = Path(out_dir)
-    return read_timeseries(out / "comparison.csv"), json.loads((out / "comparison.json").read_text(encoding="utf-8"))

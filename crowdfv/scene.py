@@ -23,6 +23,7 @@ crowdfv.scene.SceneError: <dict>: domain.cel: unknown key (did you mean 'cell'?)
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import math
@@ -33,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from .shapes import Disk, Point, Polygon, Rect, Shape, polygon_self_intersects
+from .wasserstein import MAX_CELLS
 
 __all__ = [
     "SceneError",
@@ -74,6 +76,8 @@ PRESETS = {
     "balanced": {"scheme": "muscl", "limiter": "mc", "cfl": 1.0, "refine": 1},
     "accurate": {"scheme": "muscl", "limiter": "mc", "cfl": 1.0, "refine": 2},
 }
+#: Storage types of the streamed fields (``[output] fields_dtype``).
+FIELD_DTYPES = ("float64", "float32")
 #: Neighbourhoods of the cellular automaton (``[ca] neighbourhood``).
 NEIGHBOURHOODS = ("von_neumann", "moore")
 
@@ -175,8 +179,14 @@ class RunParams:
 
 @dataclass(frozen=True)
 class OutputParams:
+    #: stream rho and p at every output time to ``fields.nc`` (netCDF-4)
     fields: bool = True
+    #: track the fronts and stream them to ``fronts.nc``
     fronts: bool = True
+    #: storage of the fields: "float64" or "float32" (half the size)
+    fields_dtype: str = "float64"
+    #: zlib-compress the fields (smaller files, costlier outputs)
+    fields_compression: bool = False
 
 
 @dataclass(frozen=True)
@@ -261,61 +271,83 @@ def _to_plain(obj):
 _REQUIRED = object()
 _SHAPE_KEYS = ("rect", "disk", "polygon", "point")
 
-# kind names: "float", "pos", "nonneg", "int", "bool", "str", "bounds", "path", "shapes:<extra>", "choice:<a|b>"
-_SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
+# kind names: "float", "pos", "nonneg", "int", "bool", "str", "bounds", "path", "shapes:<extra>", "choice:<a|b>";
+# a key's default is the default of its field in the section's dataclass (:data:`_CLASSES`)
+_SECTIONS: dict[str, dict[str, str | tuple[str, tuple]]] = {
     "domain": {
-        "bounds": ("bounds", _REQUIRED),
-        "cell": ("pos", _REQUIRED),
-        "floor": ("shapes", ()),
-        "wall": ("shapes", ()),
-        "exit": ("shapes:capacity", ()),
-        "map": ("path", None),
+        "bounds": "bounds",
+        "cell": "pos",
+        "floor": "shapes",
+        "wall": "shapes",
+        "exit": "shapes:capacity",
+        "map": "path",
     },
     "crowd": {
-        "max_density": ("pos", 1.0),
-        "speed": ("pos", 1.0),
-        "group": ("shapes:density", ()),
+        "max_density": "pos",
+        "speed": "pos",
+        "group": "shapes:density",
     },
-    "desired": {"targets": ("shapes:point", ())},
+    "desired": {"targets": "shapes:point"},
     "run": {
-        "t_end": ("nonneg", _REQUIRED),
-        "preset": ("choice_or_none", tuple(PRESETS), None),
-        "cfl": ("cfl", 1.0),
-        "scheme": ("choice", SCHEMES, "upwind"),
-        "limiter": ("choice", LIMITERS, "mc"),
-        "output_every": ("pos", 1.0),
-        "evacuated_tolerance": ("fraction", 1e-4),
-        "stop_when_evacuated": ("bool", True),
-        "max_dt_halvings": ("int", 8),
-        "refine": ("posint", 1),
-        "step": ("choice", STEPS, "splitting"),
-        "tau": ("pos_or_none", None),
-        "epsilon": ("pos", 0.5),
-        "sinkhorn_tol": ("pos", 1e-6),
-        "sinkhorn_max_iter": ("posint", 5000),
+        "t_end": "nonneg",
+        "preset": ("choice_or_none", tuple(PRESETS)),
+        "cfl": "cfl",
+        "scheme": ("choice", SCHEMES),
+        "limiter": ("choice", LIMITERS),
+        "output_every": "pos",
+        "evacuated_tolerance": "fraction",
+        "stop_when_evacuated": "bool",
+        "max_dt_halvings": "int",
+        "refine": "posint",
+        "step": ("choice", STEPS),
+        "tau": "pos_or_none",
+        "epsilon": "pos",
+        "sinkhorn_tol": "pos",
+        "sinkhorn_max_iter": "posint",
     },
-    "output": {"fields": ("bool", True), "fronts": ("bool", True)},
-    "fronts": {"smoothing": ("nonneg", 1.0), "edge_fraction": ("fraction", 0.5)},
+    "output": {"fields": "bool", "fronts": "bool", "fields_dtype": ("choice", FIELD_DTYPES),
+               "fields_compression": "bool"},
+    "fronts": {"smoothing": "nonneg", "edge_fraction": "fraction"},
     "ca": {
-        "cell": ("pos", 0.4),
-        "dt": ("pos_or_none", None),
-        "k_s": ("nonneg", 10.0),
-        "k_d": ("nonneg", 1.0),
-        "alpha": ("fraction", 0.3),
-        "delta": ("fraction", 0.3),
-        "friction": ("fraction", 0.0),
-        "neighbourhood": ("choice", NEIGHBOURHOODS, "von_neumann"),
-        "seed": ("int", 0),
+        "cell": "pos",
+        "dt": "pos_or_none",
+        "k_s": "nonneg",
+        "k_d": "nonneg",
+        "alpha": "fraction",
+        "delta": "fraction",
+        "friction": "fraction",
+        "neighbourhood": ("choice", NEIGHBOURHOODS),
+        "seed": "int",
     },
 }
 _REQUIRED_SECTIONS = ("domain", "run")
 
+#: the dataclass of each section
+_CLASSES = {
+    "domain": Domain,
+    "crowd": Crowd,
+    "desired": Desired,
+    "run": RunParams,
+    "output": OutputParams,
+    "fronts": FrontParams,
+    "ca": CAParams,
+}
 
-def _spec(entry):
-    """(kind, choices, default) of a schema entry."""
-    if entry[0] in ("choice", "choice_or_none"):
-        return entry[0], entry[1], entry[2]
-    return entry[0], None, entry[1]
+
+def _defaults(cls):
+    """Default of every field of a section's dataclass (:data:`_REQUIRED` where it has none)."""
+    return {f.name: _REQUIRED if f.default is dataclasses.MISSING else f.default for f in dataclasses.fields(cls)}
+
+
+#: section -> key -> default, read from the dataclasses
+_DEFAULTS = {name: _defaults(cls) for name, cls in _CLASSES.items()}
+
+
+def _spec(section, key):
+    """(kind, choices, default) of a key of a section."""
+    entry = _SECTIONS[section][key]
+    kind, choices = (entry, None) if isinstance(entry, str) else entry
+    return kind, choices, _DEFAULTS[section][key]
 
 
 def _closest(name, options):
@@ -482,8 +514,8 @@ class _Parser:
             if key not in schema:
                 self.fail(f"{name}.{key}", "unknown key" + _closest(key, schema))
         values = {}
-        for key, entry in schema.items():
-            kind, choices, default = _spec(entry)
+        for key in schema:
+            kind, choices, default = _spec(name, key)
             full = f"{name}.{key}"
             if key not in table:
                 if default is _REQUIRED:
@@ -508,17 +540,6 @@ def _describe(value):
     if isinstance(value, dict):
         return "a table"
     return f"{type(value).__name__} {value!r}"
-
-
-_CLASSES = {
-    "domain": Domain,
-    "crowd": Crowd,
-    "desired": Desired,
-    "run": RunParams,
-    "output": OutputParams,
-    "fronts": FrontParams,
-    "ca": CAParams,
-}
 
 
 def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:
@@ -569,8 +590,6 @@ def _check_w2_step(p, run, domain):
     for i, e in enumerate(domain.exit):
         if e.capacity is not None:
             p.fail(f"domain.exit[{i}].capacity", f"door capacities need run.step = 'splitting' (got {run.step!r})")
-    from .wasserstein import MAX_CELLS
-
     x0, y0, x1, y1 = domain.bounds
     cell = domain.cell / run.refine
     nx, ny = math.ceil((x1 - x0) / cell - 1e-9), math.ceil((y1 - y0) / cell - 1e-9)
@@ -607,8 +626,6 @@ def apply_overrides(data: dict, overrides, *, source: str = "<dict>") -> dict:
     ...
     crowdfv.scene.SceneError: <dict>: run.cfll: --set on a key that does not exist (did you mean 'cfl'?)
     """
-    import copy
-
     out = copy.deepcopy(data)
     for item in overrides:
         key, eq, text = item.partition("=")

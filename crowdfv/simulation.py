@@ -5,8 +5,9 @@ Data flow of one step (``Simulation.step``)::
     rho^n --transport (free, U)--> rho* --exits absorb--> --LCP projection--> rho^{n+1}
 
 The transport scheme and the LCP solver are plain functions passed in
-(defaults from the scene's ``[run]`` table); output handlers are passed to
-:meth:`Simulation.run` and called at every output time.
+(defaults from the scene's ``[run]`` table). The run loop (output times,
+handlers, progress, checkpoints, stop requests) is :mod:`crowdfv.run`;
+:meth:`Simulation.run` and :func:`simulate` call it.
 
 Examples
 --------
@@ -30,88 +31,45 @@ True
 
 from __future__ import annotations
 
-import contextlib
-import functools
+import copy
+import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
+from . import __version__
 from . import congestion as cg
-from . import transport as tr
+from ._blas import single_threaded_blas
+from .checkpoint import CHECKPOINT_NAME, Checkpointer
+from .congestion.projection import BOUND_TOL
 from .desired import face_velocity, scene_distance
 from .fronts import PACKED_FRACTION, track_fronts
-from .grid import build_grid, initial_density
+from .grid import build_grid, exit_cells, fipy_face_vector, initial_density, open_faces
+from .output import TIMESERIES_COLUMNS, standard_handlers
+from .run import Interrupted, Result, output_times
+from .run import run as run_loop
+from .wasserstein_stepper import W2StepError, WassersteinStepper
 from .scene import Scene
+from .transport import scheme_for, stable_dt
 
-__all__ = ["Simulation", "StepInfo", "Result", "SolverError", "simulate", "Checkpointer", "Interrupted", "scheme_for", "TIMESERIES_COLUMNS",
-           "EVACUATION_LEVELS"]
+# Result, Interrupted (crowdfv.run), Checkpointer, CHECKPOINT_NAME (crowdfv.checkpoint), TIMESERIES_COLUMNS
+# (crowdfv.output) and single_threaded_blas (crowdfv._blas) stay importable from here, where runs meet them
+__all__ = ["Simulation", "StepInfo", "Result", "SolverError", "simulate", "Checkpointer", "Interrupted",
+           "TIMESERIES_COLUMNS", "EVACUATION_LEVELS", "CHECKPOINT_NAME", "single_threaded_blas", "log_step"]
 
-#: columns of ``timeseries.csv`` (the first five are the contract)
-TIMESERIES_COLUMNS = (
-    "t", "inside", "evacuated", "congested_area", "max_density",
-    "exit_flow", "mass_error", "steps", "dt", "pressure_steps", "lcp_iterations", "kkt_residual",
-)
+log = logging.getLogger(__name__)
+
 #: evacuated fractions whose times ``summary.json`` reports
 EVACUATION_LEVELS = (0.5, 0.9, 0.99, 1.0)
-
-#: density bounds are checked to this relative round-off
-BOUND_TOL = 1e-9
-#: cells around the over-full cells and the last packed zone in the projection's working set
-WORKING_WIDTH = 3
-
-
-@dataclass(frozen=True, eq=False)
-class RowValues:
-    """Values on some rows of the congestion operator (0 on the others): an LCP solution."""
-
-    rows: np.ndarray
-    values: np.ndarray
-
-    def at(self, rows):
-        """The values on ``rows`` (sorted), 0 where unknown."""
-        if self.rows.size == 0:
-            return np.zeros(len(rows))
-        if len(rows) > cg.AMG_ROWS:  # a merge of the two sorted lists (compiled): a tenth of the binary search
-            from . import _kernels
-
-            return _kernels.gather_sorted(self.rows, self.values, np.asarray(rows, dtype=np.int64))
-        pos = np.minimum(np.searchsorted(self.rows, rows), self.rows.size - 1)
-        return np.where(self.rows[pos] == rows, self.values[pos], 0.0)
-
 
 class SolverError(RuntimeError):
     """The step could not keep 0 <= rho <= rho_max even with the smallest allowed dt."""
 
 
-def scheme_for(run):
-    """The transport kernel a ``[run]`` table names (``scheme``, ``limiter``).
-
-    >>> from crowdfv.scene import RunParams
-    >>> scheme_for(RunParams(t_end=1.0, scheme="muscl", limiter="vanleer")).__name__
-    'muscl_vanleer'
-    """
-    if run.scheme == "upwind":
-        return tr.upwind
-    return tr.make_muscl(tr.LIMITERS[run.limiter])
-
-
-@functools.lru_cache(maxsize=1)
-def _blas_controller():
-    """threadpoolctl's view of the loaded BLAS libraries, made on first use (a limit then costs ~10 us)."""
-    from threadpoolctl import ThreadpoolController
-
-    return ThreadpoolController()
-
-
-@contextlib.contextmanager
-def single_threaded_blas():
-    """Pin BLAS to one thread for the small sparse work of a run (threadpoolctl), then restore."""
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1, user_api="blas"):
-        yield
 
 
 @dataclass(frozen=True)
@@ -124,19 +82,16 @@ class StepInfo:
     fallback: bool
 
 
-@dataclass
-class Result:
-    """What :meth:`Simulation.run` returns: the time series, the summary and the final state."""
+def log_step(info):
+    """Log (warnings of the ``crowdfv.simulation`` logger) what a step had to do to keep its bounds.
 
-    timeseries: dict
-    summary: dict
-    simulation: "Simulation" = field(repr=False)
-
-
-def _version():
-    from . import __version__
-
-    return __version__
+    A step that halved dt, and one whose LCP needed the fallback solver.
+    """
+    if info.halvings:
+        log.warning("t = %.6g s: dt halved %d time(s), to %.3g s, to keep 0 <= rho <= rho_max",
+                    info.t, info.halvings, info.dt)
+    if info.fallback:
+        log.warning("t = %.6g s: the LCP solver did not converge; the fallback solver projected the step", info.t)
 
 
 class Simulation:
@@ -163,25 +118,17 @@ class Simulation:
         self.rho = initial_density(scene, grid)
         self.D = scene_distance(scene, grid)
         self.ux, self.uy = face_velocity(grid, self.D, speed=scene.crowd.speed)
-        fl = grid.floor
-        self.open_x = np.zeros((grid.ny, grid.nx + 1), dtype=bool)
-        self.open_x[:, 1:-1] = fl[:, :-1] & fl[:, 1:]
-        self.open_y = np.zeros((grid.ny + 1, grid.nx), dtype=bool)
-        self.open_y[1:-1, :] = fl[:-1, :] & fl[1:, :]
+        self.open_x, self.open_y = open_faces(grid.floor)
         self.transport = transport or scheme_for(scene.run)
         self.lcp_solver = lcp_solver or cg.active_set
         self.fallback_solver = fallback_solver or cg.policy_iteration
         self.inner = inner or cg.auto_inner
-        self.dt_stable = tr.stable_dt(self.ux, self.uy, grid.h, cfl=scene.run.cfl,
-                                      cfl_factor=getattr(self.transport, "cfl_factor", 0.5))
+        self.dt_stable = stable_dt(self.ux, self.uy, grid.h, cfl=scene.run.cfl,
+                                   cfl_factor=getattr(self.transport, "cfl_factor", 0.5))
         self.has_exits = bool(grid.exit.any())
-        capped = grid.capped
-        self._capped = np.flatnonzero(capped.ravel())  # flat indices: exits are few cells, fancy-index them
-        self._absorb = np.flatnonzero((grid.exit & ~capped).ravel())
-        self._op = None  # the congestion operator, built on the first packed step
-        self.z = None  # last LCP solution (density units), the warm start
-        self._z_older = None  # the one before, for a linear extrapolation in time
-        self._z_dt = None  # the step of the last LCP solution: p = z h^2 / (dt rho_max)
+        self._absorb, self._capped = exit_cells(grid)  # flat indices: exits are few cells, fancy-index them
+        self.projector = cg.Projector(grid, rho_max=self.rho_max, lcp_solver=self.lcp_solver,
+                                      fallback_solver=self.fallback_solver, inner=self.inner)
         self.t = 0.0
         self.steps = 0
         self.evacuated = 0.0
@@ -197,8 +144,6 @@ class Simulation:
         self._prev_frac = 0.0
         self._stepper = None  # run.step = "jko" | "w2-projection": the W2 step replaces transport + LCP
         if scene.run.step != "splitting":
-            from .wasserstein_stepper import WassersteinStepper
-
             self._stepper = WassersteinStepper(self)
             self.setup_seconds = time.perf_counter() - t0
 
@@ -213,11 +158,7 @@ class Simulation:
     @property
     def p(self):
         """Pressure of the last step (m^2/s) on the grid, from its LCP solution (0 when nothing is packed)."""
-        if self.z is None:
-            return np.zeros(self.grid.shape)
-        p = np.zeros(self.grid.shape)
-        p.ravel()[self.operator.cells[self.z.rows]] = self.z.values * (self.grid.cell_area / (self._z_dt * self.rho_max))
-        return p
+        return self.projector.pressure()
 
     @property
     def congested_area(self):
@@ -231,7 +172,7 @@ class Simulation:
 
     def cell_variable(self, values, name):
         """A FiPy ``CellVariable`` on :attr:`mesh` holding a ``(ny, nx)`` field."""
-        from fipy import CellVariable
+        from fipy import CellVariable  # deferred: FiPy is slow to import and only its variables need it
 
         return CellVariable(mesh=self.mesh, value=np.ravel(values).copy(), name=name)
 
@@ -246,9 +187,7 @@ class Simulation:
     @property
     def velocity_variable(self):
         """Desired velocity U as a rank-1 FiPy ``FaceVariable`` (normal components on faces)."""
-        from fipy import FaceVariable
-
-        from .grid import fipy_face_vector
+        from fipy import FaceVariable  # deferred: FiPy is slow to import and only its variables need it
 
         ny, nx = self.grid.shape
         vx = fipy_face_vector(self.ux, np.zeros((ny + 1, nx)))
@@ -257,9 +196,8 @@ class Simulation:
 
     @property
     def operator(self):
-        if self._op is None:
-            self._op = cg.CongestionOperator.from_grid(self.grid)
-        return self._op
+        """The floor's congestion operator (:attr:`crowdfv.congestion.Projector.operator`)."""
+        return self.projector.operator
 
     def components(self):
         """Which model components this run needed so far."""
@@ -280,107 +218,64 @@ class Simulation:
     # ------------------------------------------------------------------
     # one step
     # ------------------------------------------------------------------
+    class _Attempt(NamedTuple):
+        """A step that kept the bounds: the new density, the persons who left through an exit,
+        the projection (``None`` when nothing was over-full) and the density's range."""
+
+        rho: np.ndarray
+        out: float
+        projection: cg.Projection | None
+        lo: float
+        hi: float
+
     def _attempt(self, dt):
-        """One transport + projection step of size dt: ``(state, None)`` or ``(None, what failed)``."""
+        """One transport + projection step of size dt: ``(attempt, None)`` or ``(None, what failed)``."""
         g = self.grid
         t0 = time.perf_counter()
         rho = self.transport(self.rho, self.ux, self.uy, dt, g.h, open_x=self.open_x, open_y=self.open_y)
-        out = 0.0
+        absorbed = through_faces = through_doors = 0.0  # the exits' outflow of the step, in persons
         if self.has_exits:  # uncapped exits absorb at once; capped ones wait for the projection
             flat = rho.ravel()
-            out = float(flat[self._absorb].sum() * g.cell_area)
+            absorbed = float(flat[self._absorb].sum() * g.cell_area)
             flat[self._absorb] = 0.0
         self.counters["transport_seconds"] += time.perf_counter() - t0
-        lcp = None
-        fallback = False
-        z = None
+        projection = None
         hi = float(rho.max(initial=0.0))
-        over = hi > self.rho_max * (1 + 1e-12)
-        capped_over = upper = None
-        if self._capped.size and self.operator.has_capacity:  # a door fed beyond its capacity: projection too
-            op = self.operator
-            upper = op.upper(rho_max=self.rho_max, dt=dt, h=g.h)  # per row: rho_max, or the door's budget
-            capped_over = rho.ravel()[op.cells[op.capped]] > upper[op.capped] * (1 + 1e-12)
-            over = over or bool(capped_over.any())
-        if over:
+        bounds = self.projector.bounds(rho, hi=hi, dt=dt)
+        if bounds is not None:
             t0 = time.perf_counter()
-            z, lcp, fallback, delta, why = self._project(rho, capped_over, upper)
-            if why is not None:
-                return None, why
-            rho.ravel()[self.operator.cells[z.rows]] += delta
-            if self.has_exits:
-                out += float(np.dot(self.operator.exit_faces[z.rows], z.values) * g.cell_area)
+            projection = self.projector.project(rho, bounds)
+            self.counters["working_set_growths"] += projection.growths
+            if projection.failure is not None:
+                return None, projection.failure
+            z = projection.z
+            rho.ravel()[self.operator.cells[z.rows]] += projection.delta
+            if self.has_exits:  # through the Dirichlet exit faces
+                through_faces = float(np.dot(self.operator.exit_faces[z.rows], z.values) * g.cell_area)
             self.counters["projection_seconds"] += time.perf_counter() - t0
         if self._capped.size:  # what the doors let through this step
             flat = rho.ravel()
-            out += float(flat[self._capped].sum() * g.cell_area)
+            through_doors = float(flat[self._capped].sum() * g.cell_area)
             flat[self._capped] = 0.0
+        out = absorbed + through_faces + through_doors
         lo = float(rho.min(initial=0.0))
-        if over or self._capped.size:  # the projection or the doors changed rho since hi was taken
+        if bounds is not None or self._capped.size:  # the projection or the doors changed rho since hi was taken
             hi = float(rho.max(initial=0.0))
         if not (lo >= -BOUND_TOL * self.rho_max and hi <= self.rho_max * (1 + BOUND_TOL)):  # NaN fails too
             excess = np.where(np.isfinite(rho), np.maximum(rho - self.rho_max, -rho), np.inf)
             worst = int(np.argmax(excess))
             j, i = np.unravel_index(worst, rho.shape)
             return None, f"rho = {rho.flat[worst]:.6g} at {self.grid.cell_at(j, i)}"
-        return (rho, out, z, lcp, fallback, lo, hi), None
-
-    def _project(self, rho, capped_over, upper):
-        """The LCP of the step on a working set around the over-full cells and the last packed zone.
-
-        Returns ``(z, lcp, fallback, delta, why)``: the solution on the set's rows,
-        the density change of those rows, or ``why`` it failed. ``upper`` is the
-        bound of every operator row when doors have a capacity (None otherwise).
-        The set grows (and the LCP is solved again from its solution) when a
-        packed row ends on its boundary; at the whole floor it is the floor's LCP.
-        """
-        with _blas_controller().limit(limits=1, user_api="blas"):  # also when the user owns the loop
-            return self._project_pinned(rho, capped_over, upper)
-
-    def _project_pinned(self, rho, capped_over, upper):
-        op = self.operator
-        seed = rho > self.rho_max * (1 + 1e-12)
-        if capped_over is not None and capped_over.any():
-            seed.ravel()[op.cells[op.capped][capped_over]] = True
-        if self.z is not None:
-            seed.ravel()[op.cells[self.z.rows[self.z.values > 0]]] = True
-        width = max(WORKING_WIDTH, 1)
-        guess = None
-        fallback = False
-        while True:
-            ws = op.working_set(seed, width=width)
-            rs = rho.ravel()[op.cells[ws.rows]]
-            problem = ws.problem(rs, rho_max=self.rho_max, upper=None if upper is None else upper[ws.rows])
-            z0 = self._warm_start(ws.rows) if guess is None else guess(ws.rows)
-            try:
-                lcp = self.lcp_solver(problem, z0=z0, inner=self.inner)
-            except (ArithmeticError, RuntimeError, ValueError, np.linalg.LinAlgError):
-                lcp = None  # a breakdown inside an inner solver (a singular factor, say): the fallback's job
-            if lcp is None or not lcp.converged:
-                fallback = True
-                lcp = self.fallback_solver(problem, z0=None)
-                if not lcp.converged:
-                    return None, lcp, fallback, None, (f"the fallback LCP solver did not converge "
-                                                       f"(residual {lcp.residual:.3g})")
-            z = RowValues(ws.rows, lcp.z)
-            if ws.n == op.n or not np.any(lcp.z[ws.boundary] > 0):
-                return z, lcp, fallback, ws.apply(lcp.z), None
-            width *= 4  # the packed zone reaches the set's edge: grow the set, start from this solution
-            self.counters["working_set_growths"] += 1
-            guess = z.at
-
-    def _warm_start(self, rows):
-        """Initial guess of the LCP on ``rows``: the last pressure, linearly extrapolated when two are known."""
-        if self.z is None:
-            return None
-        if self._z_older is None:
-            return self.z.at(rows)
-        return 2.0 * self.z.at(rows) - self._z_older.at(rows)
+        return self._Attempt(rho, out, projection, lo, hi), None
 
     def step(self, dt=None) -> StepInfo:
         """Advance by ``min(dt, stable dt)``; halve dt (up to ``run.max_dt_halvings``) if bounds fail."""
         if self._stepper is not None:
-            return self._stepper.step(self, dt)
+            try:
+                dt = self._stepper.step(self, dt)
+            except W2StepError as err:
+                raise SolverError(str(err)) from None
+            return StepInfo(t=self.t, dt=dt, pressure=False, lcp=None, halvings=0, fallback=False)
         dt = self.dt_stable if dt is None else min(float(dt), self.dt_stable)
         if not math.isfinite(dt):
             dt = self.scene.run.output_every  # nothing moves: any step is exact
@@ -394,26 +289,26 @@ class Simulation:
                                   f"dt = {dt:.3g} s (after {halvings} halvings): {why}")
             dt *= 0.5
             halvings += 1
-        rho, out, z, lcp, fallback, lo, hi = res
-        self.rho = rho
-        self.evacuated += out
+        self.rho = res.rho
+        self.evacuated += res.out
         self.t += dt
         self.steps += 1
         self.counters["dt_halvings"] += halvings
-        if lcp is not None:
+        projection = res.projection
+        lcp = None if projection is None else projection.lcp
+        fallback = projection is not None and projection.fallback
+        if projection is not None:
             self.counters["pressure_steps"] += 1
             self.counters["lcp_iterations"] += lcp.iterations
             self.counters["inner_iterations"] += lcp.inner_iterations
             self.counters["lcp_seconds"] += lcp.seconds
             self.counters["fallbacks"] += int(fallback)
             self.max_kkt_residual = max(self.max_kkt_residual, lcp.residual)
-            self._z_older = self.z
-            self.z = z
-            self._z_dt = dt
-        elif self.z is not None:
-            self.z = self._z_older = self._z_dt = None
-        self.max_density_seen = max(self.max_density_seen, hi)
-        self.min_density_seen = min(self.min_density_seen, lo)
+            self.projector.accept(projection, dt)
+        else:
+            self.projector.reset()
+        self.max_density_seen = max(self.max_density_seen, res.hi)
+        self.min_density_seen = min(self.min_density_seen, res.lo)
         self._track_evacuation(dt)
         return StepInfo(t=self.t, dt=dt, pressure=lcp is not None, lcp=lcp, halvings=halvings, fallback=fallback)
 
@@ -437,7 +332,7 @@ class Simulation:
         simulation stops there, before ``t_target``.
         """
         while self.t < t_target - 1e-12 * max(1.0, t_target):
-            self.step(dt=t_target - self.t)
+            log_step(self.step(dt=t_target - self.t))
             if on_step is not None:
                 on_step(self)
             if until is not None and until(self):
@@ -483,18 +378,14 @@ class Simulation:
                             smoothing=f.smoothing, edge_fraction=f.edge_fraction)
 
     def output_times(self):
-        run = self.scene.run
-        n = int(math.floor(run.t_end / run.output_every + 1e-9))
-        times = [k * run.output_every for k in range(n + 1)]
-        if run.t_end - times[-1] > 1e-9 * max(1.0, run.t_end):
-            times.append(run.t_end)
-        return times
+        """The scene's output times (:func:`crowdfv.run.output_times`)."""
+        return output_times(self.scene.run)
 
     def summary(self, wall_seconds):
         m0 = self.initial_mass
         return {
             "model": "continuum",
-            "version": _version(),
+            "version": __version__,
             "scene": self.scene.source,
             "parameters": self.scene.to_dict(),
             "grid": {"nx": self.grid.nx, "ny": self.grid.ny, "h": self.grid.h,
@@ -521,234 +412,37 @@ class Simulation:
     # ------------------------------------------------------------------
     # state, for checkpoints
     # ------------------------------------------------------------------
-    _STATE = ("rho", "z", "_z_older", "_z_dt", "t", "steps", "evacuated", "initial_mass", "counters",
-              "max_kkt_residual", "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac")
+    _STATE = ("rho", "t", "steps", "evacuated", "initial_mass", "counters", "max_kkt_residual",
+              "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac")
 
     def state(self) -> dict:
         """Everything that evolves, copied: :meth:`restore` of it continues the run bit for bit.
 
-        That includes the multigrid hierarchy the next projection would move
-        (:meth:`crowdfv.congestion.GeometricSA.from_stencil`): a fresh one gives the same
-        projection only to round-off.
+        That includes the projector's state (:meth:`crowdfv.congestion.Projector.state`:
+        the last LCP solutions and the multigrid hierarchy the next projection would move).
         """
-        import copy
-
         state = {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
-        state["lcp_cache"] = copy.deepcopy(self._lcp_cache(build=False))
+        state.update(self.projector.state())
         if self._stepper is not None:  # the W2 step's warm start
             state["w2_warm"] = copy.deepcopy(self._stepper.warm)
         return state
 
-    def _lcp_cache(self, *, build):
-        """The floor stencil's cache of the congestion operator (``{}`` when none was needed yet)."""
-        op = self.operator if build else self._op
-        if op is None or (not build and "stencil" not in op.__dict__):
-            return {}
-        return op.stencil.cache
-
     def restore(self, state: dict):
         """Continue from a :meth:`state` of a simulation of the same scene."""
-        import copy
-
         if np.shape(state["rho"]) != self.grid.shape:
             raise ValueError(f"the saved state is on a {np.shape(state['rho'])} grid, this one is {self.grid.shape}")
         for k in self._STATE:
             setattr(self, k, copy.deepcopy(state[k]))
+        self.projector.restore(state)
         if self._stepper is not None:
             self._stepper.warm = copy.deepcopy(state.get("w2_warm"))
-        saved = state.get("lcp_cache") or {}
-        if saved or self._lcp_cache(build=False):
-            cache = self._lcp_cache(build=True)
-            cache.clear()
-            cache.update(copy.deepcopy(saved))
 
     # ------------------------------------------------------------------
     # the loop
     # ------------------------------------------------------------------
     def run(self, handlers=(), *, progress=False, checkpoint=None, resume=None, stop=None) -> Result:
-        """Run to ``run.t_end``, calling every handler at each output time.
-
-        With ``run.stop_when_evacuated`` (the default) the run ends as soon as everyone is out
-        (within ``run.evacuated_tolerance``), with a last output row at that time;
-        ``summary["stopped"]`` says why it ended (``"evacuated"``, ``"t_end"`` or ``"interrupted"``).
-
-        A handler has ``start(sim)``, ``output(sim, row)`` and ``finish(sim, summary)``,
-        and optionally ``state()`` / ``restore(sim, state)`` for checkpoints.
-
-        Parameters
-        ----------
-        checkpoint : Checkpointer, optional
-            Asked after every step whether a checkpoint is due (``checkpoint.due()``)
-            and then told to ``save`` the run.
-        resume : dict, optional
-            A checkpoint (:meth:`Checkpointer.load`) to continue from.
-        stop : callable, optional
-            Polled between steps; when it returns true the run saves a checkpoint,
-            writes the outputs it has and raises :class:`Interrupted`.
-        """
-        t_wall = time.perf_counter()
-        wall_before = 0.0
-        rows = []
-        bar = None
-        if resume is not None:
-            self.restore(resume["sim"])
-            rows = [dict(r) for r in resume["rows"]]
-            wall_before = resume.get("wall_seconds", 0.0)
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=self.scene.run.t_end, initial=min(self.t, self.scene.run.t_end), unit="s", delay=2.0,
-                       disable=None, leave=False,
-                       bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]")
-
-        def elapsed():
-            return wall_before + time.perf_counter() - t_wall
-
-        def save():
-            checkpoint.save(self, rows, handlers, wall_seconds=elapsed())
-
-        def tick(sim):
-            if bar is not None:
-                bar.update(min(sim.t, bar.total) - bar.n)
-            if stop is not None and stop():
-                if checkpoint is not None:
-                    save()
-                raise _Stop
-            if checkpoint is not None and checkpoint.due():
-                save()
-
-        interrupted = False
-        with single_threaded_blas():
-            for i, h in enumerate(handlers):
-                saved = resume["handlers"][i] if resume is not None and i < len(resume["handlers"]) else None
-                if saved is not None and hasattr(h, "restore"):
-                    h.restore(self, saved)
-                else:
-                    h.start(self)
-            if rows:  # resuming: the outputs after the last one written (the state may sit on one)
-                todo = [t for t in self.output_times() if t > rows[-1]["t"] + 1e-12]
-            else:
-                todo = [self.t] + [t for t in self.output_times() if t > self.t + 1e-12]
-            # nothing left to do once everyone is out: the scene has no later events
-            done = (lambda sim: sim.evacuated_all) if self.scene.run.stop_when_evacuated else None
-            try:
-                for t_out in todo:
-                    if done is not None and rows and done(self):
-                        break
-                    self.advance_to(t_out, on_step=tick, until=done)
-                    row = self.row(rows[-1] if rows else None)
-                    rows.append(row)
-                    for h in handlers:
-                        h.output(self, row)
-            except _Stop:
-                interrupted = True
-        if bar is not None:
-            bar.close()
-        summary = self.summary(elapsed())
-        summary["interrupted"] = interrupted
-        summary["stopped"] = ("interrupted" if interrupted else
-                              "evacuated" if done is not None and self.evacuated_all and self.t < self.scene.run.t_end
-                              else "t_end")
-        for h in handlers:
-            h.finish(self, summary)
-        ts = {k: np.array([r[k] for r in rows]) for k in TIMESERIES_COLUMNS}
-        result = Result(timeseries=ts, summary=summary, simulation=self)
-        if interrupted:
-            raise Interrupted(result)
-        if checkpoint is not None:
-            checkpoint.done()
-        return result
-
-
-class _Stop(Exception):
-    pass
-
-
-class Interrupted(KeyboardInterrupt):
-    """The run was stopped between two steps (``stop()`` said so); ``.result`` holds what it had."""
-
-    def __init__(self, result):
-        super().__init__(f"interrupted at t = {result.simulation.t:.6g} s")
-        self.result = result
-
-
-class Checkpointer:
-    """Saves the whole run (state, rows, handler states) to ``path`` every ``every`` seconds of wall time.
-
-    Written atomically (temporary file, then rename), with the scene's parameters and the
-    package version; :meth:`load` refuses a checkpoint of another scene.
-    """
-
-    def __init__(self, path, *, every=60.0, clock=time.monotonic):
-        from pathlib import Path
-
-        self.path = Path(path)
-        self.every = float(every)
-        self.clock = clock
-        self.last = clock()
-        self.saves = 0
-
-    def due(self):
-        return self.clock() - self.last >= self.every
-
-    def save(self, sim, rows, handlers, *, wall_seconds):
-        import pickle
-
-        from .output import atomic_write
-
-        payload = {
-            "format": 1,
-            "version": _version(),
-            "parameters": sim.scene.to_dict(),
-            "sim": sim.state(),
-            "rows": [dict(r) for r in rows],
-            "handlers": [h.state() if hasattr(h, "state") else None for h in handlers],
-            "wall_seconds": wall_seconds,
-        }
-
-        def write(tmp):
-            with open(tmp, "wb") as fh:
-                pickle.dump(payload, fh, protocol=pickle.HIGHEST_PROTOCOL)
-
-        atomic_write(self.path, write)
-        self.last = self.clock()
-        self.saves += 1
-
-    def done(self):
-        """The run finished: the checkpoint has served."""
-        self.path.unlink(missing_ok=True)
-
-    @staticmethod
-    def load(path, scene):
-        """Read a checkpoint (a pickle this package wrote: load only your own files)."""
-        import pickle
-
-        from .scene import SceneError
-
-        try:
-            with open(path, "rb") as fh:
-                payload = pickle.load(fh)
-        except FileNotFoundError:
-            raise SceneError(str(path), "", "no checkpoint to resume from (was the run started with this --out?)") \
-                from None
-        except Exception as err:  # a truncated or foreign file
-            raise SceneError(str(path), "", f"cannot read the checkpoint ({err.__class__.__name__}: {err})") from None
-        if not isinstance(payload, dict) or payload.get("format") != 1:
-            raise SceneError(str(path), "", "not a crowdfv checkpoint")
-        now = scene.to_dict()
-        if payload["parameters"] != now:
-            key = _first_difference(payload["parameters"], now)
-            raise SceneError(scene.source, key, "differs from the checkpoint's scene; resume with the same scene "
-                             "and --set options")
-        return payload
-
-
-def _first_difference(a, b, prefix=""):
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in list(a) + [k for k in b if k not in a]:
-            if a.get(k) != b.get(k):
-                return _first_difference(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else k)
-    return prefix or "scene"
+        """Run to ``run.t_end``, calling every handler at each output time: :func:`crowdfv.run.run` on this simulation."""
+        return run_loop(self, handlers, progress=progress, checkpoint=checkpoint, resume=resume, stop=stop)
 
 
 def simulate(scene: Scene, *, out_dir=None, handlers=(), progress=False, checkpoint_every=None, resume=False,
@@ -759,10 +453,6 @@ def simulate(scene: Scene, *, out_dir=None, handlers=(), progress=False, checkpo
     run goes; ``resume=True`` continues from it. ``solver_options`` go to
     :class:`Simulation` (``transport=``, ``lcp_solver=``, ...).
     """
-    from pathlib import Path
-
-    from .output import standard_handlers
-
     sim = Simulation(scene, **solver_options)
     hs = list(handlers)
     checkpoint = state = None
@@ -775,8 +465,4 @@ def simulate(scene: Scene, *, out_dir=None, handlers=(), progress=False, checkpo
             checkpoint = Checkpointer(path, every=checkpoint_every)
     elif resume or checkpoint_every is not None:
         raise ValueError("checkpoints need an out_dir")
-    return sim.run(hs, progress=progress, checkpoint=checkpoint, resume=state, stop=stop)
-
-
-#: file name of the checkpoint in an output folder
-CHECKPOINT_NAME = "checkpoint.pkl"
+    return run_loop(sim, hs, progress=progress, checkpoint=checkpoint, resume=state, stop=stop)

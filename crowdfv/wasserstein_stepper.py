@@ -28,7 +28,11 @@ import math
 from . import wasserstein as ws
 from .scene import SceneError
 
-__all__ = ["WassersteinStepper"]
+__all__ = ["WassersteinStepper", "W2StepError"]
+
+
+class W2StepError(RuntimeError):
+    """A W2 step failed (the simulation raises it as its ``SolverError``)."""
 
 
 class WassersteinStepper:
@@ -84,8 +88,7 @@ class WassersteinStepper:
                 "tau": self.tau}
 
     def step(self, sim, dt=None):
-        from .simulation import SolverError, StepInfo
-
+        """Advance ``sim`` by one W2 step (``dt``: the rest of the output interval); returns the step taken."""
         if dt is None:
             dt = self.tau
         else:  # equal steps up to the next output (the caller asks for the rest of the interval)
@@ -95,12 +98,12 @@ class WassersteinStepper:
             res = self.fn(sim.rho, D=sim.D, floor=g.floor, exit=g.exit, rho_max=sim.rho_max, tau=dt, h=g.h,
                           speed=self.speed, params=self.params, kernel=self.kernel, warm=self.warm)
         except ws.SinkhornError as err:
-            raise SolverError(f"t = {sim.t:.6g} s: the {self.name} step failed: {err}") from None
+            raise W2StepError(f"t = {sim.t:.6g} s: the {self.name} step failed: {err}") from None
         rho = res.rho
         lo = float(rho.min(initial=0.0))
         hi = float(rho.max(initial=0.0))
         if not (lo >= 0.0 and hi <= sim.rho_max * (1 + self.params.tol) and math.isfinite(hi)):
-            raise SolverError(f"t = {sim.t:.6g} s: the {self.name} step left rho in [{lo:.6g}, {hi:.6g}] "
+            raise W2StepError(f"t = {sim.t:.6g} s: the {self.name} step left rho in [{lo:.6g}, {hi:.6g}] "
                               f"(rho_max = {sim.rho_max:g}, tol {self.params.tol:g})")
         self.warm = res.potentials
         sim.rho = rho
@@ -115,4 +118,4 @@ class WassersteinStepper:
         sim.max_density_seen = max(sim.max_density_seen, hi)
         sim.min_density_seen = min(sim.min_density_seen, lo)
         sim._track_evacuation(dt)
-        return StepInfo(t=sim.t, dt=dt, pressure=False, lcp=None, halvings=0, fallback=False)
+        return dt

@@ -1,6 +1,6 @@
 """The W2 steps against the closed forms and on the speed-accuracy plane.
 
-- :func:`order_study`: every case of :mod:`crowdfv.verify` (wall, disk, annulus, corridor) with
+- :func:`order_study`: every case of :mod:`crowdfv.verification.study` (wall, disk, annulus, corridor) with
   ``run.step`` = splitting, jko, w2-projection on coarse grids (the W2 steps cost hundreds of
   Sinkhorn iterations per step), under refinement of h (cfl 1) and of tau (cfl 1, 1/2 at the finer
   grid); rows ``case, step, study, cells, h, tau, epsilon, <errors>, seconds`` and observed orders.
@@ -10,7 +10,7 @@
   (:func:`crowdfv.verification.annulus_recurrence`, exact in space), under refinement of tau.
   The 2-D ``b`` is read off the mass: ``b^2 = a^2 + (R^2 - a^2) M(T) / M(0)``.
 - :func:`pareto_points`: (error, wall time) of the W2 steps on the annulus and on
-  ``examples/room.toml`` at small grids, in the rows of :func:`crowdfv.accuracy.measure`.
+  ``examples/room.toml`` at small grids, in the rows of :func:`crowdfv.bench.accuracy.measure`.
 
 - :func:`annulus_h`: the annulus at 16-48 cells across for each step (W1, evacuation, L1).
 - :func:`epsilon_sweep`: the annulus at one grid for several ``epsilon`` (bias against cost).
@@ -31,7 +31,7 @@ from . import wasserstein as ws
 from .grid import Grid
 from .scene import SceneError
 from .simulation import SolverError
-from .verify import CASES, METRICS, run_case
+from .verification.study import CASES, METRICS, VERIFICATION_DIR, run_case
 
 __all__ = ["order_study", "saturated_annulus", "annulus_h", "epsilon_sweep", "pareto_points", "format_rows", "STEP_LEVELS"]
 
@@ -91,7 +91,7 @@ def order_study(*, cases=tuple(STEP_LEVELS), steps=STEPS, quick=False, epsilon=0
 def annulus_h(*, cells=(16, 24, 32, 48), steps=STEPS, progress=None):
     """The annulus under refinement of h for each step, outputs every 0.125 s (so that jko steps walk a cell).
 
-    Rows of :func:`crowdfv.verify.run_case` plus ``step``.
+    Rows of :func:`crowdfv.verification.study.run_case` plus ``step``.
     """
     rows = []
     for step in steps:
@@ -123,7 +123,6 @@ def _jko_output_every(case, tau):
     """The case's output interval, coarsened (x 2, 2.5, 5, 10, 20) to at least ``tau`` with ``t_end`` and the
     field errors' time still on outputs (jko steps walk at least a cell and land on every output)."""
     from .scene import load_scene
-    from .verify import VERIFICATION_DIR
 
     run = load_scene(VERIFICATION_DIR / case.scene).run
     for k in (1, 2, 2.5, 5, 10, 20):
@@ -135,7 +134,6 @@ def _jko_output_every(case, tau):
 
 def _t_end(case):
     from .scene import load_scene
-    from .verify import VERIFICATION_DIR
 
     return load_scene(VERIFICATION_DIR / case.scene).run.t_end
 
@@ -211,13 +209,13 @@ def saturated_annulus(*, taus=(0.4, 0.2, 0.1), cells=40, T=1.0, a=1.0, R=2.0, ep
 
 def pareto_points(*, scenes=("annulus", "room"), cells=None, steps=("jko", "w2-projection"), epsilon=0.5,
                   room_t_end=10.0, progress=None):
-    """(error, wall time) rows of the W2 steps, as :func:`crowdfv.accuracy.measure` has them.
+    """(error, wall time) rows of the W2 steps, as :func:`crowdfv.bench.accuracy.measure` has them.
 
     The annulus against the ODE, the room (``t_end`` shortened to ``room_t_end``) against a
     ``muscl``/MC run at cell 0.05 m, cfl 0.5. ``scheme`` is ``jko`` or ``w2-projection``.
     ``cells``: cells across per scene, or per ``(scene, step)``.
     """
-    from . import accuracy as acc
+    from .bench import accuracy as acc
 
     # jko needs its steps (here the 0.05 s sampling of the annulus) to walk at least a cell: 40 cells and up
     cells = cells or {("annulus", "jko"): (40, 80), ("annulus", "w2-projection"): (20, 40), "room": (41,)}

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from crowdfv.verify import CASES, run_case
+from crowdfv.verification.study import CASES, run_case
 from crowdfv.wasserstein_study import format_rows, saturated_annulus
 
 
