@@ -754,6 +754,42 @@ class CASimulation:
             self._dyn_bound += 1.0
             self._diffuse()
 
+    #: what evolves from step to step (:meth:`state`), besides the random generator's state
+    _STATE = ("_occ", "_pos", "_ids", "_dyn", "_dyn_bound", "n0", "evacuated", "steps", "person_updates")
+
+    def state(self) -> dict:
+        """Everything that evolves, copied, as arrays and plain values (the random state: its dict of ints).
+
+        :meth:`restore` of it continues the run bit for bit; it is data only, so
+        :func:`crowdfv.checkpoint.flatten` can write it to a checkpoint.
+
+        >>> from crowdfv.scene import parse_scene
+        >>> scene = parse_scene({"domain": {"bounds": [0, 0, 4, 2], "cell": 0.4,
+        ...                      "exit": [{"rect": [3.6, 0, 4, 2]}]},
+        ...                      "crowd": {"group": [{"rect": [0, 0, 2, 2], "density": 0.8}]},
+        ...                      "run": {"t_end": 5}})
+        >>> a = CASimulation(scene, seed=1)
+        >>> a.step(); saved = a.state(); a.step()
+        >>> b = CASimulation(scene, seed=2)
+        >>> b.restore(saved); b.step()
+        >>> bool(np.array_equal(a.cells(), b.cells())) and (a.steps, a.evacuated) == (b.steps, b.evacuated)
+        True
+        """
+        state = {k[1:] if k.startswith("_") else k: np.copy(v) if isinstance(v, np.ndarray) else v
+                 for k, v in ((k, getattr(self, k)) for k in self._STATE)}
+        state["rng"] = self.rng.bit_generator.state
+        return state
+
+    def restore(self, state: dict):
+        """Continue from a :meth:`state` of an automaton of the same scene."""
+        if np.shape(state["occ"]) != self._occ.shape:
+            raise ValueError(f"the saved state has {np.size(state['occ'])} cells, this lattice "
+                             f"{self._occ.size}")
+        for k in self._STATE:
+            v = state[k[1:] if k.startswith("_") else k]
+            setattr(self, k, np.array(v, dtype=getattr(self, k).dtype) if isinstance(v, np.ndarray) else v)
+        self.rng.bit_generator.state = state["rng"]
+
     def _weights(self, pos, nb):
         """Unnormalised transition weights ``exp(k_s S) exp(k_d D) (1 - n) xi``, ``(n, K)``.
 
@@ -996,8 +1032,14 @@ def write_ca_outputs(out_dir, rows, frames, summary, *, cell):
     return out_dir
 
 
+def _ensemble_run(task):
+    """One run of :func:`run_ensemble`: ``task = (scene, out_dir, seed)`` (a picklable task for ``map_runs``)."""
+    scene, out_dir, seed = task
+    return run_ca(scene, out_dir=out_dir, seed=seed, keep_frames=False)
+
+
 def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
-                 progress: bool = False, handlers=()) -> EnsembleResult:
+                 progress: bool = False, handlers=(), map_runs=None) -> EnsembleResult:
     """``runs`` independent runs with seeds ``seed, seed + 1, ...`` (default from ``ca.seed``).
 
     Writes each run into ``out_dir/run-XXX/`` (as :func:`run_ca`), and in
@@ -1013,6 +1055,13 @@ def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
 
     ``handlers`` (see :func:`run_ca`) follow the first run only.
 
+    ``map_runs(fn, tasks)``, when given, runs the runs instead of the serial
+    loop and returns their results in the order of ``tasks`` (e.g.
+    :func:`crowdfv.sweep.ordered_map` on a Dask cluster whose workers can write
+    ``out_dir``); it shows its own progress, and takes no ``handlers``. The
+    runs and files are the same as the serial loop's (an interrupt then
+    writes no ensemble files).
+
     Run ``k`` is reproduced on its own by ``--set ca.seed=<seed + k>``. On
     ``KeyboardInterrupt`` the files are written for the runs completed so
     far (``"interrupted": true``) and the interrupt is re-raised.
@@ -1027,8 +1076,12 @@ def run_ensemble(scene: Scene, *, runs: int, out_dir, seed: int | None = None,
     wall0 = time.perf_counter()
     seeds = [base + r for r in range(runs)]
     results = []
-    it = range(runs)
-    if progress:
+    if map_runs is not None:
+        if handlers:
+            raise ValueError("handlers follow a run in this process; they cannot be combined with map_runs")
+        results = list(map_runs(_ensemble_run, [(scene, out_dir / f"run-{r:03d}", seeds[r]) for r in range(runs)]))
+    it = range(runs) if map_runs is None else ()
+    if progress and map_runs is None:
         from tqdm import tqdm
 
         it = tqdm(it, unit="run", desc="ca ensemble", leave=False, delay=2.0, disable=None)
