@@ -104,7 +104,9 @@ def test_a_restored_jko_run_continues_bit_for_bit():
     sc = scene(step="jko")
     a = Simulation(sc)
     a.advance_to(0.2)
-    saved = a.state()
+    from crowdfv.checkpoint import flatten, unflatten
+
+    saved = unflatten(*flatten(a.state()))  # as a checkpoint file holds it
     a.advance_to(0.4)
     b = Simulation(sc)
     b.restore(saved)
