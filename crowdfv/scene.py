@@ -167,7 +167,8 @@ class RunParams:
     refine: int = 1
     #: the time step: "splitting" (transport + pressure LCP), "jko", "w2-projection"
     step: str = "splitting"
-    #: the W2 steps' time step (s); default h / speed for jko (which needs tau speed >= h), the transport's dt for w2-projection
+    #: the W2 steps' time step (s); default h / speed for jko (which needs tau speed >= h),
+    #: the transport's dt for w2-projection
     tau: float | None = None
     #: entropic regularisation of the W2 steps, gamma = epsilon h speed tau (adds diffusion epsilon speed h / 4)
     epsilon: float = 0.5

@@ -83,7 +83,8 @@ class WassersteinStepper:
         sim.counters["max_marginal_error"] = 0.0
 
     def components(self):
-        return {"step": self.name, "transport": self.transport_name, "epsilon": self.params.epsilon, "sinkhorn_tol": self.params.tol,
+        return {"step": self.name, "transport": self.transport_name, "epsilon": self.params.epsilon,
+                "sinkhorn_tol": self.params.tol,
                 "kernel": "separable" if self.kernel.separable else "stencil", "kernel_half_width": self.kernel.w,
                 "tau": self.tau}
 

@@ -33,7 +33,8 @@ from .scene import SceneError
 from .simulation import SolverError
 from .verification.study import CASES, METRICS, VERIFICATION_DIR, run_case
 
-__all__ = ["order_study", "saturated_annulus", "annulus_h", "epsilon_sweep", "pareto_points", "format_rows", "STEP_LEVELS"]
+__all__ = ["order_study", "saturated_annulus", "annulus_h", "epsilon_sweep", "pareto_points", "format_rows",
+           "STEP_LEVELS"]
 
 #: cells across of the h study per case (the W2 steps allow at most wasserstein.MAX_CELLS cells)
 STEP_LEVELS = {"wall": (50, 100), "disk": (20, 40), "annulus": (20, 40), "corridor": (100, 200)}
@@ -274,7 +275,8 @@ def main(argv=None):
     if "annulus-h" in what:
         print(f"{'step':14s} {'cells':>5s} {'steps':>6s} {'sec':>7s} {'W1':>9s} {'evac':>9s} {'L1':>9s}")
         for r in annulus_h(progress=progress):
-            print(f"{r['step']:14s} {r['cells']:5d} {r['steps']:6d} {r['seconds']:7.2f} {r['W1']:9.3e} {r['evac']:9.3e} "
+            print(f"{r['step']:14s} {r['cells']:5d} {r['steps']:6d} {r['seconds']:7.2f} {r['W1']:9.3e} "
+                  f"{r['evac']:9.3e} "
                   f"{r['L1']:9.3e}")
     if "epsilon" in what:
         print(f"{'step':6s} {'epsilon':>7s} {'cells':>5s} {'sec':>7s} {'W1':>9s} {'evac':>9s}")

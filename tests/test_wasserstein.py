@@ -118,7 +118,8 @@ def test_w2_projection_spreads_an_overfull_column_symmetrically():
     prof = st.rho.mean(axis=0)
     np.testing.assert_allclose(prof, prof[::-1], atol=1e-7)
     assert prof.max() <= 1.0 + P.tol
-    assert prof[14:17].sum() == pytest.approx(3.0, abs=0.01)  # the exact projection: 1 on 14..16; entropic blur at the edges
+    # the exact projection: 1 on 14..16; entropic blur at the edges
+    assert prof[14:17].sum() == pytest.approx(3.0, abs=0.01)
     assert st.rho.sum() == pytest.approx(rho.sum(), rel=1e-13)
 
 

@@ -81,7 +81,8 @@ def test_bad_keys(run, key, text):
 
 
 def test_grid_too_large_for_the_w2_steps():
-    with pytest.raises(SceneError, match=r"run\.step: 'jko' on a 300 x 150 grid \(45,000 cells\).*domain\.cell >= 0\.0106"):
+    with pytest.raises(SceneError,
+                       match=r"run\.step: 'jko' on a 300 x 150 grid \(45,000 cells\).*domain\.cell >= 0\.0106"):
         parse_scene({"domain": {"bounds": [0, 0, 3, 1.5], "cell": 0.01, "exit": [{"rect": [2.9, 0.5, 3.0, 1.0]}]},
                      "run": {"t_end": 1.0, "step": "jko"}})
 

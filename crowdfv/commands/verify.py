@@ -42,7 +42,8 @@ def main(args) -> int:
             cases = list(STEP_LEVELS)
         for c in cases:
             if c not in STEP_LEVELS:
-                raise UsageError(f"crowdfv verify: --case {c!r}: no W2-step study; choose from {', '.join(STEP_LEVELS)}")
+                raise UsageError(f"crowdfv verify: --case {c!r}: no W2-step study; "
+                                 f"choose from {', '.join(STEP_LEVELS)}")
 
         def progress(r):  # noqa: F811 - the step study's rows
             print(f"  {r['case']} {r['step']} {r['study']} cells={r['cells']} tau={r['tau']:.4g}: {r['seconds']:.1f} s",
