@@ -30,13 +30,18 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import shapely
 
 from .scene import Scene, SceneError
+from .walls import check_openings, thin_part, touched_cells
 
 __all__ = ["Grid", "build_grid", "face_neighbours", "initial_density", "fipy_face_vector", "MAP_LEGEND", "read_floor_plan"]
 
 #: Colour legend of PNG floor plans (``[domain] map``), as in cromosim:
 #: white floor, black walls, red exits. Other colours are an error.
+#: lines (zero-thickness walls) cut the continuous floor as strips this fraction of the box wide
+_LINE_WIDTH = 1e-9
+
 MAP_LEGEND = {"floor": (255, 255, 255), "wall": (0, 0, 0), "exit": (255, 0, 0)}
 
 
@@ -145,6 +150,24 @@ def _union(shapes, x, y):
     return out
 
 
+def _wall_geometry(walls):
+    """The walls as shapely geometry: ``(areas, lines)`` (lines: walls of zero thickness)."""
+    geoms = [w.geometry for w in walls]
+    areas = [g for g in geoms if g.area > 0]
+    lines = [g for g in geoms if g.area == 0]
+    return shapely.union_all(areas), shapely.union_all(lines)
+
+
+def _free_geometry(d, wall_area, wall_lines):
+    """The walkable area of the scene as geometry: (floor or box) and exits, minus walls not cut by exits."""
+    box = shapely.box(*d.bounds)
+    base = shapely.union_all([s.geometry for s in d.floor]) if d.floor else box
+    exits = shapely.union_all([e.shape.geometry for e in d.exit])
+    eps = _LINE_WIDTH * max(d.bounds[2] - d.bounds[0], d.bounds[3] - d.bounds[1])
+    solid = shapely.union_all([wall_area, wall_lines.buffer(eps, cap_style="flat")]).difference(exits)
+    return base.union(exits).intersection(box).difference(solid)
+
+
 def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
     """Rasterise the scene's domain on square cells of side ``cell`` (default ``domain.cell / run.refine``).
 
@@ -193,11 +216,18 @@ def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
             capacity[cells] = np.fmin(capacity[cells], e.capacity)  # overlapping doors: the tighter one
     exit &= in_box
     wall = map_wall | _union(d.wall, xc, yc)
+    wall_area, wall_lines = _wall_geometry(d.wall)
+    if d.wall:  # thin walls and lines, less the doors cut into them: every cell they touch (crowdfv.walls)
+        doors = shapely.union_all([e.shape.geometry for e in d.exit])
+        thin = shapely.union_all([thin_part(wall_area.difference(doors), h=h), wall_lines.difference(doors)])
+        wall |= touched_cells(thin, x0=x0, y0=y0, h=h, nx=nx, ny=ny)
     floor = base_floor & ~wall & ~exit & in_box
     grid = Grid(x0=float(x0), y0=float(y0), h=h, nx=nx, ny=ny, floor=floor, exit=exit, source=src,
                 capacity=capacity)
     if not floor.any():
         raise SceneError(src, "domain", "no floor cell is left (walls and exits cover the whole floor)")
+    if d.map is None and d.wall:
+        check_openings(_free_geometry(d, wall_area, wall_lines), floor | exit, x0=x0, y0=y0, h=h, source=src)
     # an exit must touch the floor through a face, otherwise nobody can leave through it
     touch = face_neighbours(floor)
     for k, e in enumerate(d.exit):

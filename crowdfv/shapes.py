@@ -18,8 +18,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
 __all__ = ["Rect", "Disk", "Polygon", "Point", "Shape", "polygon_self_intersects"]
+
+
+#: segments per quarter circle of a disk's polygon (:attr:`Disk.geometry`)
+DISK_SEGMENTS = 32
 
 
 @dataclass(frozen=True)
@@ -44,6 +49,11 @@ class Rect:
     @property
     def area(self):
         return (self.x1 - self.x0) * (self.y1 - self.y0)
+
+    @property
+    def geometry(self):
+        """The rectangle as a shapely polygon."""
+        return shapely.box(self.x0, self.y0, self.x1, self.y1)
 
     def to_toml(self):
         return {"rect": [self.x0, self.y0, self.x1, self.y1]}
@@ -70,6 +80,11 @@ class Disk:
     @property
     def area(self):
         return float(np.pi * self.r**2)
+
+    @property
+    def geometry(self):
+        """The disk as a shapely polygon (inscribed, :data:`DISK_SEGMENTS` sides a quarter)."""
+        return shapely.Point(self.cx, self.cy).buffer(self.r, quad_segs=DISK_SEGMENTS)
 
     def to_toml(self):
         return {"disk": [self.cx, self.cy, self.r]}
@@ -114,6 +129,11 @@ class Polygon:
         x, y = v[:, 0], v[:, 1]
         return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
+    @property
+    def geometry(self):
+        """The polygon as a shapely polygon."""
+        return shapely.Polygon(self.vertices)
+
     def to_toml(self):
         return {"polygon": [list(p) for p in self.vertices]}
 
@@ -138,6 +158,10 @@ class Point:
     @property
     def area(self):
         return 0.0
+
+    @property
+    def geometry(self):
+        return shapely.Point(self.x, self.y)
 
     def to_toml(self):
         return {"point": [self.x, self.y]}
