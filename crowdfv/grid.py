@@ -158,11 +158,19 @@ def _wall_geometry(walls):
     return shapely.union_all(areas), shapely.union_all(lines)
 
 
+def _exit_key(d, k):
+    """The scene key of exit ``k`` of ``d.all_exit``, for messages."""
+    if k < len(d.exit):
+        return f"domain.exit[{k}]"
+    e = d.all_exit[k]
+    return f"domain.plan: exit {e.name!r}" if e.name else f"domain.plan: exit {k - len(d.exit)}"
+
+
 def _free_geometry(d, wall_area, wall_lines):
     """The walkable area of the scene as geometry: (floor or box) and exits, minus walls not cut by exits."""
     box = shapely.box(*d.bounds)
-    base = shapely.union_all([s.geometry for s in d.floor]) if d.floor else box
-    exits = shapely.union_all([e.shape.geometry for e in d.exit])
+    base = shapely.union_all([s.geometry for s in d.all_floor]) if d.all_floor else box
+    exits = shapely.union_all([e.shape.geometry for e in d.all_exit])
     eps = _LINE_WIDTH * max(d.bounds[2] - d.bounds[0], d.bounds[3] - d.bounds[1])
     solid = shapely.union_all([wall_area, wall_lines.buffer(eps, cap_style="flat")]).difference(exits)
     return base.union(exits).intersection(box).difference(solid)
@@ -199,15 +207,15 @@ def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
     else:
         base_floor = np.ones((ny, nx), dtype=bool)
         map_wall = map_exit = np.zeros((ny, nx), dtype=bool)
-    if d.floor:
-        base_floor = base_floor & _union(d.floor, xc, yc) if d.map is not None else _union(d.floor, xc, yc)
+    if d.all_floor:
+        base_floor = base_floor & _union(d.all_floor, xc, yc) if d.map is not None else _union(d.all_floor, xc, yc)
 
     exit = map_exit.copy()
     capacity = None
-    for k, e in enumerate(d.exit):
+    for k, e in enumerate(d.all_exit):
         cells = e.shape.contains(xc, yc) & in_box
         if not cells.any():
-            raise SceneError(src, f"domain.exit[{k}]", f"covers no cell centre at cell = {h:g} m "
+            raise SceneError(src, _exit_key(d, k), f"covers no cell centre at cell = {h:g} m "
                              "(the exit vanishes from the grid; use a smaller domain.cell)")
         exit |= cells
         if e.capacity is not None:
@@ -215,10 +223,10 @@ def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
                 capacity = np.full((ny, nx), np.nan)
             capacity[cells] = np.fmin(capacity[cells], e.capacity)  # overlapping doors: the tighter one
     exit &= in_box
-    wall = map_wall | _union(d.wall, xc, yc)
-    wall_area, wall_lines = _wall_geometry(d.wall)
-    if d.wall:  # thin walls and lines, less the doors cut into them: every cell they touch (crowdfv.walls)
-        doors = shapely.union_all([e.shape.geometry for e in d.exit])
+    wall = map_wall | _union(d.all_wall, xc, yc)
+    wall_area, wall_lines = _wall_geometry(d.all_wall)
+    if d.all_wall:  # thin walls and lines, less the doors cut into them: every cell they touch (crowdfv.walls)
+        doors = shapely.union_all([e.shape.geometry for e in d.all_exit])
         thin = shapely.union_all([thin_part(wall_area.difference(doors), h=h), wall_lines.difference(doors)])
         wall |= touched_cells(thin, x0=x0, y0=y0, h=h, nx=nx, ny=ny)
     floor = base_floor & ~wall & ~exit & in_box
@@ -226,14 +234,14 @@ def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
                 capacity=capacity)
     if not floor.any():
         raise SceneError(src, "domain", "no floor cell is left (walls and exits cover the whole floor)")
-    if d.map is None and d.wall:
+    if d.map is None and d.all_wall:
         check_openings(_free_geometry(d, wall_area, wall_lines), floor | exit, x0=x0, y0=y0, h=h, source=src)
     # an exit must touch the floor through a face, otherwise nobody can leave through it
     touch = face_neighbours(floor)
-    for k, e in enumerate(d.exit):
+    for k, e in enumerate(d.all_exit):
         cells = e.shape.contains(xc, yc) & exit
         if not (cells & touch).any():
-            raise SceneError(src, f"domain.exit[{k}]", f"touches no floor cell at cell = {h:g} m "
+            raise SceneError(src, _exit_key(d, k), f"touches no floor cell at cell = {h:g} m "
                              "(a door closed by the grid; use a smaller domain.cell or move the exit)")
     return grid
 

@@ -32,7 +32,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .shapes import Disk, Point, Polygon, Rect, Shape, polygon_self_intersects
+import shapely
+
+from .shapes import Disk, Point, Polygon, Rect, Region, Shape, invalid_reason, polygon_self_intersects
 
 __all__ = [
     "SceneError",
@@ -102,6 +104,24 @@ class ExitSpec:
 
     shape: Shape
     capacity: float | None = None
+    #: a name (``"stair A"``): the exit gets its own ``evacuated_<name>`` column and share
+    name: str | None = None
+
+
+#: roles of a plan's layers (``[domain.layers]``); obstacles are solid like walls
+PLAN_ROLES = ("wall", "exit", "floor", "obstacle")
+#: ``[domain] plan_units``: metres per drawing unit
+PLAN_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254, "ft": 0.3048}
+
+
+@dataclass(frozen=True)
+class PlanShapes:
+    """What a floor plan file (``[domain] plan``) adds to the domain (see :mod:`crowdfv.plans`)."""
+
+    floor: tuple[Shape, ...] = ()
+    floor_names: tuple[str | None, ...] = ()
+    wall: tuple[Shape, ...] = ()
+    exit: tuple[ExitSpec, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -112,6 +132,37 @@ class Domain:
     wall: tuple[Shape, ...] = ()
     exit: tuple[ExitSpec, ...] = ()
     map: Path | None = None
+    #: a DXF or GeoJSON floor plan whose shapes join floor, wall and exit
+    plan: Path | None = None
+    #: ``(role, (layer glob, ...))`` pairs: which layers of the plan are walls, exits, floor, obstacles
+    layers: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    #: drawing units of the plan (overrides a DXF's ``$INSUNITS``; GeoJSON defaults to metres)
+    plan_units: str | None = None
+    #: names of the floor shapes (None: unnamed), parallel to ``floor``; empty when none is named
+    floor_names: tuple[str | None, ...] = ()
+    plan_shapes: PlanShapes | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def all_floor(self):
+        """Floor shapes of the scene and of the plan."""
+        return self.floor + (self.plan_shapes.floor if self.plan_shapes else ())
+
+    @property
+    def all_wall(self):
+        """Walls and obstacles of the scene and of the plan."""
+        return self.wall + (self.plan_shapes.wall if self.plan_shapes else ())
+
+    @property
+    def all_exit(self):
+        """Exits of the scene and of the plan."""
+        return self.exit + (self.plan_shapes.exit if self.plan_shapes else ())
+
+    @property
+    def rooms(self):
+        """``(name, shape)`` of every named floor shape, of the scene and of the plan."""
+        names = (self.floor_names or (None,) * len(self.floor)) + (
+            (self.plan_shapes.floor_names or (None,) * len(self.plan_shapes.floor)) if self.plan_shapes else ())
+        return tuple((n, f) for n, f in zip(names, self.all_floor) if n is not None)
 
 
 @dataclass(frozen=True)
@@ -223,8 +274,16 @@ class Scene:
 
 
 def _to_plain(obj):
-    if isinstance(obj, (Rect, Disk, Polygon, Point)):
+    if isinstance(obj, (Rect, Disk, Polygon, Point, Region)):
         return obj.to_toml()
+    if isinstance(obj, Domain):
+        d = {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+             if f.name not in ("plan_shapes", "floor_names", "layers")}
+        for entry, name in zip(d["floor"], obj.floor_names):
+            if name is not None:
+                entry["name"] = name
+        d["layers"] = {role: list(globs) for role, globs in obj.layers}
+        return d
     if isinstance(obj, (ExitSpec, Group)):
         d = {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)
              if f.name != "shape" and getattr(obj, f.name) is not None}
@@ -242,17 +301,22 @@ def _to_plain(obj):
 # Schema: every section, its keys, and their kinds.
 # ----------------------------------------------------------------------------
 _REQUIRED = object()
-_SHAPE_KEYS = ("rect", "disk", "polygon", "point")
+_SHAPE_KEYS = ("rect", "disk", "polygon", "polygon_wkt", "line_wkt", "point")
+#: shape keys of areas (every shape list takes them)
+_AREA_KEYS = ("rect", "disk", "polygon", "polygon_wkt")
 
 # kind names: "float", "pos", "nonneg", "int", "bool", "str", "bounds", "path", "shapes:<extra>", "choice:<a|b>"
 _SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
     "domain": {
         "bounds": ("bounds", _REQUIRED),
         "cell": ("pos", _REQUIRED),
-        "floor": ("shapes", ()),
-        "wall": ("shapes", ()),
+        "floor": ("shapes:name", ()),
+        "wall": ("shapes:line", ()),
         "exit": ("shapes:capacity", ()),
         "map": ("path", None),
+        "plan": ("path", None),
+        "layers": ("layers", ()),
+        "plan_units": ("choice_or_none", tuple(PLAN_UNITS), None),
     },
     "crowd": {
         "max_density": ("pos", 1.0),
@@ -372,12 +436,12 @@ class _Parser:
             self.fail(key, f"expected a point [x, y], got {_describe(value)}")
         return tuple(self.number(v, f"{key}[{i}]") for i, v in enumerate(value))
 
-    def shape(self, table, key, *, allow_point):
+    def shape(self, table, key, *, allow_point, allow_line=False):
         kinds = [k for k in _SHAPE_KEYS if k in table]
         if len(kinds) != 1:
-            allowed = _SHAPE_KEYS if allow_point else _SHAPE_KEYS[:3]
+            allowed = _AREA_KEYS + (("point",) if allow_point else ()) + (("line_wkt",) if allow_line else ())
             if not kinds:
-                unknown = [k for k in table if k not in ("density", "name")]
+                unknown = [k for k in table if k not in ("density", "name", "capacity")]
                 hint = f"; unknown shape {unknown[0]!r}{_closest(unknown[0], allowed)}" if unknown else ""
                 self.fail(key, f"needs exactly one shape key of {', '.join(allowed)}{hint}")
             self.fail(key, f"has several shape keys ({', '.join(kinds)}); give one per entry")
@@ -388,6 +452,8 @@ class _Parser:
             if not allow_point:
                 self.fail(k, "a point has no area; points are allowed only as desired.targets")
             return Point(*self.point(v, k))
+        if kind in ("polygon_wkt", "line_wkt"):
+            return self.wkt(v, k, line=(kind == "line_wkt"), allow_line=allow_line)
         if kind == "rect":
             if not isinstance(v, list) or len(v) != 4:
                 self.fail(k, f"expected [x0, y0, x1, y1], got {_describe(v)}")
@@ -407,11 +473,54 @@ class _Parser:
             self.fail(k, f"a polygon needs at least 3 points [[x, y], ...], got {_describe(v)}")
         pts = tuple(self.point(p, f"{k}[{i}]") for i, p in enumerate(v))
         if polygon_self_intersects(pts):
-            self.fail(k, "the polygon intersects itself")
+            self.fail(k, invalid_reason(shapely.Polygon(pts)) or "the polygon intersects itself")
         poly = Polygon(pts)
         if poly.area <= 0:
             self.fail(k, "the polygon has zero area")
         return poly
+
+    def wkt(self, text, key, *, line, allow_line):
+        """A :class:`Region` from a WKT string: (multi)polygons, or for walls (multi)lines."""
+        if line and not allow_line:
+            self.fail(key, "a line has no area; lines (walls of zero thickness) are allowed only as domain.wall")
+        if not isinstance(text, str):
+            self.fail(key, f"expected a WKT string, got {_describe(text)}")
+        try:
+            geom = shapely.from_wkt(text)
+        except shapely.errors.ShapelyError as err:
+            self.fail(key, f"not a WKT geometry ({str(err).splitlines()[0]})")
+        want = ("LineString", "MultiLineString") if line else ("Polygon", "MultiPolygon")
+        if geom is None or geom.geom_type not in want:
+            self.fail(key, f"expected {' or '.join(w.upper() for w in want)}, got "
+                      f"{'nothing' if geom is None else geom.geom_type.upper()}")
+        if geom.is_empty:
+            self.fail(key, "the geometry is empty")
+        if not line:
+            why = invalid_reason(geom)
+            if why:
+                self.fail(key, why)
+            if geom.area <= 0:
+                self.fail(key, "the polygon has zero area")
+        elif geom.length <= 0:
+            self.fail(key, "the line has zero length")
+        return Region(geom)
+
+    def layers(self, value, key):
+        if not isinstance(value, dict):
+            self.fail(key, f"expected a table [domain.layers] of role = [layer names], got {_describe(value)}")
+        out = []
+        for role in value:
+            if role not in PLAN_ROLES:
+                self.fail(f"{key}.{role}", f"unknown role{_closest(role, PLAN_ROLES)} (roles: {', '.join(PLAN_ROLES)})")
+        for role in PLAN_ROLES:
+            if role not in value:
+                continue
+            v = value[role]
+            v = [v] if isinstance(v, str) else v
+            if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+                self.fail(f"{key}.{role}", f"expected a list of layer names (globs such as \"ROOM*\"), got {_describe(value[role])}")
+            out.append((role, tuple(v)))
+        return tuple(out)
 
     def shapes(self, value, key, extra, bounds):
         if isinstance(value, dict):
@@ -423,13 +532,21 @@ class _Parser:
             k = f"{key}[{i}]"
             if not isinstance(table, dict):
                 self.fail(k, f"expected a table with a shape key, got {_describe(table)}")
-            allowed = set(_SHAPE_KEYS) | ({extra} if extra and extra != "point" else set())
+            allowed = set(_SHAPE_KEYS) | ({extra} if extra and extra not in ("point", "line") else set())
+            if extra in ("capacity", "name"):
+                allowed.add("name")
             for name in table:
                 if name not in allowed:
-                    shapes = ", ".join(_SHAPE_KEYS if extra == "point" else _SHAPE_KEYS[:3])
+                    shapes = ", ".join(_AREA_KEYS + (("point",) if extra == "point" else ())
+                                       + (("line_wkt",) if extra == "line" else ()))
                     self.fail(f"{k}.{name}", "unknown key" + (_closest(name, allowed)
                                                              or f" (a shape is one of {shapes})"))
-            shape = self.shape(table, k, allow_point=(extra == "point"))
+            shape = self.shape(table, k, allow_point=(extra == "point"), allow_line=(extra == "line"))
+            name = None
+            if "name" in table:
+                name = table["name"]
+                if not isinstance(name, str) or not name.strip():
+                    self.fail(f"{k}.name", f"expected a non-empty string, got {_describe(name)}")
             x0, y0, x1, y1 = shape.bbox
             if bounds is not None and (x1 < bounds[0] or x0 > bounds[2] or y1 < bounds[1] or y0 > bounds[3]):
                 self.fail(k, f"lies entirely outside domain.bounds {list(bounds)}")
@@ -446,7 +563,9 @@ class _Parser:
                     cap = self.number(table["capacity"], f"{k}.capacity")
                     if cap <= 0:
                         self.fail(f"{k}.capacity", f"must be > 0 persons/(m s), got {cap:g}")
-                out.append(ExitSpec(shape, cap))
+                out.append(ExitSpec(shape, cap, name))
+            elif extra == "name":
+                out.append((shape, name))
             else:
                 out.append(shape)
         return tuple(out)
@@ -471,6 +590,12 @@ class _Parser:
             if kind.startswith("shapes"):
                 extra = kind.partition(":")[2] or None
                 values[key] = self.shapes(table[key], full, extra, bounds)
+                if extra == "name":  # floor: (shape, name) pairs into shapes and names
+                    names = tuple(n for _, n in values[key])
+                    values[key] = tuple(sh for sh, _ in values[key])
+                    values["floor_names"] = names if any(n is not None for n in names) else ()
+            elif kind == "layers":
+                values[key] = self.layers(table[key], full)
             else:
                 values[key] = self.scalar(kind, choices, table[key], full)
         return values
@@ -515,6 +640,8 @@ def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:
     # shapes are checked against the box once the box is known
     domain = p.section("domain", data["domain"], bounds)
     sections = {"domain": Domain(**domain)}
+    if domain["plan"] is not None:
+        sections["domain"] = _with_plan(sections["domain"], source)
     for name in _SECTIONS:
         if name == "domain":
             continue
@@ -530,6 +657,19 @@ def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:
     if sections["run"].output_every > 0 and sections["run"].t_end < 0:  # pragma: no cover - guarded above
         p.fail("run.t_end", "must be >= 0")
     return Scene(**sections, source=source)
+
+
+def _with_plan(domain, source):
+    """The domain with its plan file (resolved against the scene's folder) read into ``plan_shapes``."""
+    from .plans import read_plan
+
+    path = domain.plan
+    src = Path(source)
+    if not path.is_absolute() and src.suffix:
+        path = src.parent / path
+    shapes = read_plan(path, layers=dict(domain.layers), units=domain.plan_units, bounds=domain.bounds,
+                       source=source)
+    return dataclasses.replace(domain, plan=path, plan_shapes=shapes)
 
 
 # ----------------------------------------------------------------------------

@@ -15,12 +15,14 @@ array([ True, False])
 
 from __future__ import annotations
 
+import functools
+import re
 from dataclasses import dataclass
 
 import numpy as np
 import shapely
 
-__all__ = ["Rect", "Disk", "Polygon", "Point", "Shape", "polygon_self_intersects"]
+__all__ = ["Rect", "Disk", "Polygon", "Point", "Region", "Shape", "polygon_self_intersects", "invalid_reason"]
 
 
 #: segments per quarter circle of a disk's polygon (:attr:`Disk.geometry`)
@@ -99,24 +101,13 @@ class Polygon:
     kind = "polygon"
 
     def contains(self, x, y):
-        """Boolean array: which points ``(x, y)`` lie inside (crossing number).
+        """Boolean array: which points ``(x, y)`` lie in the closed polygon (shapely, vectorised).
 
         >>> tri = Polygon(((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)))
         >>> tri.contains(np.array([0.2, 0.8]), np.array([0.2, 0.8]))
         array([ True, False])
         """
-        x = np.asarray(x, dtype=float)
-        y = np.asarray(y, dtype=float)
-        inside = np.zeros(np.broadcast(x, y).shape, dtype=bool)
-        v = np.asarray(self.vertices, dtype=float)
-        xj, yj = v[-1]
-        for xi, yi in v:
-            crosses = (yi > y) != (yj > y)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                x_cross = (xj - xi) * (y - yi) / (yj - yi) + xi
-            inside ^= crosses & (x < x_cross)
-            xj, yj = xi, yi
-        return inside
+        return shapely.intersects_xy(self.geometry, x, y)
 
     @property
     def bbox(self):
@@ -129,10 +120,12 @@ class Polygon:
         x, y = v[:, 0], v[:, 1]
         return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
-    @property
+    @functools.cached_property
     def geometry(self):
-        """The polygon as a shapely polygon."""
-        return shapely.Polygon(self.vertices)
+        """The polygon as a (prepared) shapely polygon."""
+        g = shapely.Polygon(self.vertices)
+        shapely.prepare(g)
+        return g
 
     def to_toml(self):
         return {"polygon": [list(p) for p in self.vertices]}
@@ -167,34 +160,82 @@ class Point:
         return {"point": [self.x, self.y]}
 
 
-Shape = Rect | Disk | Polygon | Point
+@dataclass(frozen=True)
+class Region:
+    """Any shapely geometry: polygons with holes, multipolygons, or lines (walls of zero thickness).
+
+    Areas contain the points inside or on their boundary (as :class:`Rect`);
+    lines contain no cell centre (walls rasterise them conservatively, see
+    :mod:`crowdfv.walls`).
+
+    >>> r = Region(shapely.from_wkt("POLYGON ((0 0, 4 0, 4 4, 0 4, 0 0), (1 1, 3 1, 3 3, 1 3, 1 1))"))
+    >>> r.contains(np.array([0.5, 2.0]), np.array([0.5, 2.0])), r.area
+    (array([ True, False]), 12.0)
+    >>> r.to_toml()["polygon_wkt"][:14]
+    'POLYGON ((0 0,'
+    """
+
+    geom: object
+
+    kind = "region"
+
+    def __post_init__(self):
+        shapely.prepare(self.geom)
+
+    @property
+    def geometry(self):
+        return self.geom
+
+    @property
+    def is_line(self):
+        return self.geom.area == 0
+
+    def contains(self, x, y):
+        if self.is_line:
+            return np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape, dtype=bool)
+        return shapely.intersects_xy(self.geom, x, y)
+
+    @property
+    def bbox(self):
+        return tuple(float(v) for v in self.geom.bounds)
+
+    @property
+    def area(self):
+        return float(self.geom.area)
+
+    def to_toml(self):
+        key = "line_wkt" if self.is_line else "polygon_wkt"
+        return {key: shapely.to_wkt(self.geom, rounding_precision=-1)}
 
 
-def _segments_cross(p1, p2, p3, p4):
-    def orient(a, b, c):
-        return np.sign((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
-
-    d1, d2 = orient(p3, p4, p1), orient(p3, p4, p2)
-    d3, d4 = orient(p1, p2, p3), orient(p1, p2, p4)
-    return d1 * d2 < 0 and d3 * d4 < 0
+Shape = Rect | Disk | Polygon | Point | Region
 
 
 def polygon_self_intersects(vertices) -> bool:
-    """True when two non-adjacent edges of the closed polygon cross.
+    """True when the closed polygon's boundary crosses or touches itself (shapely's ``is_simple``).
 
     >>> polygon_self_intersects([(0, 0), (1, 1), (1, 0), (0, 1)])
     True
     >>> polygon_self_intersects([(0, 0), (1, 0), (1, 1), (0, 1)])
     False
     """
-    v = [tuple(map(float, p)) for p in vertices]
-    n = len(v)
-    for i in range(n):
-        a, b = v[i], v[(i + 1) % n]
-        for j in range(i + 2, n):
-            if i == 0 and j == n - 1:
-                continue
-            c, d = v[j], v[(j + 1) % n]
-            if _segments_cross(a, b, c, d):
-                return True
-    return False
+    return not shapely.LinearRing([tuple(map(float, p)) for p in vertices]).is_simple
+
+
+def invalid_reason(geom):
+    """Why a shapely geometry is not a valid area (a self-intersection and where), or None.
+
+    >>> invalid_reason(shapely.from_wkt("POLYGON ((0 0, 1 1, 1 0, 0 1, 0 0))"))
+    'the polygon intersects itself at (0.5, 0.5)'
+    >>> invalid_reason(shapely.box(0, 0, 1, 1)) is None
+    True
+    """
+    if shapely.is_valid(geom):
+        return None
+    reason = shapely.is_valid_reason(geom)
+    m = re.match(r"([A-Za-z -]+)\[([-+0-9.eE]+) ([-+0-9.eE]+)", reason)
+    if not m:
+        return f"the geometry is not valid ({reason})"
+    what = m.group(1).strip().lower()
+    what = "intersects itself" if "self-intersection" in what or "self intersection" in what else f"is not valid ({what})"
+    return f"the polygon {what} at ({float(m.group(2)):.6g}, {float(m.group(3)):.6g})"

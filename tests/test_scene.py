@@ -105,7 +105,7 @@ BAD = [
     ("[domain]\nbounds = [0, 0, 4, 2]\ncell = nan\n[run]\nt_end = 1", "domain.cell", "finite"),
     ("[domain]\nbounds = [0, 0, 4, inf]\ncell = 0.1\n[run]\nt_end = 1", "domain.bounds[3]", "finite"),
     ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[domain.wall]]\nsquare = [0, 0, 1, 1]\n[run]\nt_end = 1",
-     "domain.wall[0].square", "unknown key (a shape is one of rect, disk, polygon)"),
+     "domain.wall[0].square", "unknown key (a shape is one of rect, disk, polygon, polygon_wkt, line_wkt)"),
     ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[domain.wall]]\npolygon = [[0, 0], [1, 1]]\n[run]\nt_end = 1",
      "domain.wall[0].polygon", "at least 3 points"),
     ("[domain]\nbounds = [0, 0, 4, 2]\ncell = 0.1\n[[domain.wall]]\npolygon = [[0, 0], [1, 1], [1, 0], [0, 1]]\n"
