@@ -51,6 +51,7 @@ Examples
 from __future__ import annotations
 
 import fnmatch
+import functools
 import json
 import math
 import warnings
@@ -308,7 +309,7 @@ def _read_dxf(path, units, fail):
             elif kind == "HATCH":
                 rings = [[(v.x, v.y) for v in p.flattening(tol)] for p in ezpath.from_hatch(e)]
                 polys = [shapely.Polygon(r) for r in rings if len(r) >= 3]
-                g = polys[0] if len(polys) == 1 else shapely.symmetric_difference_all(polys) if polys else None
+                g = functools.reduce(shapely.symmetric_difference, polys) if polys else None  # even-odd
                 if g is None or g.is_empty:
                     ignored[layer]["empty HATCH"] += 1
                     continue

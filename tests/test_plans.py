@@ -165,3 +165,104 @@ def test_bad_geojson_plans_give_one_line_errors(tmp_path):
     (tmp_path / "floor.geojson").unlink()
     with pytest.raises(SceneError, match="domain.plan: no such file"):
         load_scene(path)
+
+
+# ---------------------------------------------------------------------------- DXF
+ezdxf = pytest.importorskip("ezdxf")
+
+DXF_LAYERS = '[domain.layers]\nwall = ["A-WALL"]\nexit = ["EXIT"]\nobstacle = ["COLUMNS", "FURN*"]'
+
+
+def two_rooms_dxf(path, *, units=4, door=True):
+    """The rooms of two_rooms() drawn in millimetres with most entity kinds: a HATCH ring, a LINE, a
+    bulged LWPOLYLINE, an ARC, a CIRCLE, a closed POLYLINE, a block INSERTed twice, TEXT."""
+    doc = ezdxf.new()
+    doc.header["$INSUNITS"] = units
+    msp = doc.modelspace()
+    hatch = msp.add_hatch(dxfattribs={"layer": "A-WALL"})
+    hatch.paths.add_polyline_path([(-200, -200), (8200, -200), (8200, 4200), (-200, 4200)], is_closed=True)
+    hatch.paths.add_polyline_path([(0, 0), (8000, 0), (8000, 4000), (0, 4000)], is_closed=True)
+    msp.add_line((4000, 0), (4000, 1500), dxfattribs={"layer": "A-WALL"})
+    if door:  # the upper part of the partition bows into room B: a bulge of 0.2
+        msp.add_lwpolyline([(4000, 2500, 0.2), (4000, 4000, 0)], format="xyb", dxfattribs={"layer": "A-WALL"})
+    else:
+        msp.add_line((4000, 1500), (4000, 4000), dxfattribs={"layer": "A-WALL"})
+    msp.add_arc((6000, 4000), 500, 210, 330, dxfattribs={"layer": "A-WALL"})  # a curved screen, free-standing
+    msp.add_circle((2000, 2000), 200, dxfattribs={"layer": "COLUMNS"})
+    msp.add_polyline2d([(6500, 500), (7000, 500), (7000, 800), (6500, 800)], close=True, dxfattribs={"layer": "COLUMNS"})
+    desk = doc.blocks.new("DESK")
+    desk.add_lwpolyline([(0, 0), (800, 0), (800, 400), (0, 400)], close=True)  # layer 0: takes the INSERT's
+    msp.add_blockref("DESK", (500, 3000), dxfattribs={"layer": "FURNITURE"})
+    msp.add_blockref("DESK", (5000, 500), dxfattribs={"layer": "FURNITURE", "rotation": 90})
+    msp.add_lwpolyline([(8000, 1500), (8200, 1500), (8200, 2500), (8000, 2500)], close=True, dxfattribs={"layer": "EXIT"})
+    msp.add_text("east door", dxfattribs={"layer": "EXIT", "insert": (8100, 2000)})
+    msp.add_text("Level 1", dxfattribs={"layer": "A-ANNO", "insert": (100, 100)})
+    msp.add_text("scale 1:100", dxfattribs={"layer": "A-ANNO", "insert": (100, 300)})
+    doc.saveas(path)
+    return path
+
+
+def test_a_dxf_plan_in_millimetres_with_every_entity_kind(tmp_path):
+    two_rooms_dxf(tmp_path / "floor.dxf")
+    with pytest.warns(UserWarning, match=r"floor.dxf: layer 'A-ANNO': 2 entities ignored \(2 TEXT\)"):
+        s = load_scene(_dxf_scene(tmp_path, DXF_LAYERS))
+    d = s.domain
+    assert [e.name for e in d.all_exit] == ["east door"]
+    assert len(d.all_wall) == 1 + 3 + 2 + 2  # hatch, line, bulged polyline, arc; circle, polyline; 2 desks
+    g = build_grid(s)
+    labels, n = cell_components(g.floor | g.exit)
+    assert n == 1
+    solid = ~(g.floor | g.exit)
+
+    def at(x, y):
+        return solid[int((y + 0.2) / g.h), int((x + 0.2) / g.h)]
+
+    assert at(2.0, 2.0) and at(6.7, 0.6)  # the column (CIRCLE) and the closed POLYLINE
+    assert at(0.9, 3.2) and at(4.8, 0.9)  # both desks (INSERT; the second rotated by 90 degrees)
+    assert at(4.0, 0.7) and not at(4.0, 2.0)  # the LINE partition, and its door
+    assert at(4.0 + 1.5 * 0.2 / 2, 3.25) or at(4.0 + 0.2 * 0.75, 3.25)  # the bulge bows into room B
+    assert at(6.0, 3.5)  # the ARC's lowest point
+    assert g.floor.sum() > 0 and not g.floor[(g.xc < 0) | (g.xc > 8)].any()
+
+
+def _dxf_scene(tmp_path, layers, *, units_key=""):
+    (tmp_path / "scene.toml").write_text(f"""
+[domain]
+bounds = [-0.2, -0.2, 8.2, 4.2]
+cell = 0.1
+plan = "floor.dxf"
+{units_key}
+{layers}
+[crowd]
+max_density = 5.0
+[[crowd.group]]
+rect = [0.5, 0.5, 1.5, 2.5]
+density = 2.0
+[run]
+t_end = 1.0
+""")
+    return tmp_path / "scene.toml"
+
+
+def test_bad_dxf_plans_give_one_line_errors(tmp_path):
+    two_rooms_dxf(tmp_path / "floor.dxf")
+    msg = _error(_dxf_scene(tmp_path, '[domain.layers]\nwall = ["WALLS"]'))
+    assert ("domain.layers.wall: floor.dxf: no layer matches 'WALLS'; its layers: A-ANNO, A-WALL, COLUMNS, EXIT, "
+            "FURNITURE") in msg
+    assert "domain.layers: floor.dxf: a DXF plan needs [domain.layers]" in _error(_dxf_scene(tmp_path, ""))
+    two_rooms_dxf(tmp_path / "floor.dxf", units=0)
+    assert "domain.plan_units: floor.dxf: the drawing has no units" in _error(_dxf_scene(tmp_path, DXF_LAYERS))
+    with pytest.warns(UserWarning, match="A-ANNO"):
+        assert load_scene(_dxf_scene(tmp_path, DXF_LAYERS, units_key='plan_units = "mm"')).domain.all_exit
+    two_rooms_dxf(tmp_path / "floor.dxf", units=6)  # millimetre numbers said to be metres
+    assert "far larger than domain.bounds" in _error(_dxf_scene(tmp_path, DXF_LAYERS))
+    (tmp_path / "floor.dxf").write_text("0\nSECTION\n2\nNONSENSE\n")
+    assert "domain.plan: floor.dxf: cannot read the DXF" in _error(_dxf_scene(tmp_path, DXF_LAYERS))
+
+
+def test_a_dxf_door_the_grid_closes_is_refused(tmp_path):
+    two_rooms_dxf(tmp_path / "floor.dxf", door=False)
+    with pytest.warns(UserWarning, match="A-ANNO"):
+        s = load_scene(_dxf_scene(tmp_path, DXF_LAYERS))
+    with pytest.raises(SceneError, match="cannot reach any target"):
+        Simulation(s)
