@@ -94,12 +94,19 @@ class TimeseriesCSV:
         from .simulation import TIMESERIES_COLUMNS
 
         self.path = Path(path)
+        self._given = columns
         self.columns = tuple(columns or TIMESERIES_COLUMNS)
         self._fh = None
         self._writer = None
         self._rows = 0
 
+    def _columns(self, sim):
+        """The given columns, or the standard ones and those of the named exits and rooms."""
+        if self._given is None:
+            self.columns = self.columns + tuple(c for c in getattr(sim, "extra_columns", ()) if c not in self.columns)
+
     def start(self, sim):
+        self._columns(sim)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh = open(self.path, "w", newline="", encoding="utf-8")
         self._writer = csv.writer(self._fh)
@@ -117,6 +124,7 @@ class TimeseriesCSV:
 
     def restore(self, sim, state):
         """Keep the header and the first ``state['rows']`` rows (a killed run may have written more)."""
+        self._columns(sim)
         with open(self.path, encoding="utf-8", newline="") as fh:
             lines = fh.readlines()
         keep = lines[: 1 + state["rows"]]

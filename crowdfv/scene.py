@@ -547,6 +547,9 @@ class _Parser:
                 name = table["name"]
                 if not isinstance(name, str) or not name.strip():
                     self.fail(f"{k}.name", f"expected a non-empty string, got {_describe(name)}")
+                if not name.isprintable() or any(c in name for c in ',"'):
+                    self.fail(f"{k}.name", f"{name!r}: a name is a column of timeseries.csv: no commas, quotes "
+                              "or control characters")
             x0, y0, x1, y1 = shape.bbox
             if bounds is not None and (x1 < bounds[0] or x0 > bounds[2] or y1 < bounds[1] or y0 > bounds[3]):
                 self.fail(k, f"lies entirely outside domain.bounds {list(bounds)}")

@@ -43,6 +43,7 @@ from . import transport as tr
 from .desired import face_velocity, scene_distance
 from .fronts import PACKED_FRACTION, track_fronts
 from .grid import build_grid, initial_density
+from .named import NamedAccounts
 from .scene import Scene
 
 __all__ = ["Simulation", "StepInfo", "Result", "SolverError", "simulate", "Checkpointer", "Interrupted", "scheme_for", "TIMESERIES_COLUMNS",
@@ -195,6 +196,20 @@ class Simulation:
         self.setup_seconds = time.perf_counter() - t0
         self.evacuation_times = {lvl: None for lvl in EVACUATION_LEVELS}
         self._prev_frac = 0.0
+        self.named = NamedAccounts.build(scene, grid)  # named exits and rooms (None: nothing named)
+        self.exit_evacuated = np.zeros(len(self.named.exit_names) if self.named else 0)
+        self.room_initial = self.named.inside(self.rho, grid.cell_area) if self.named else np.zeros(0)
+        self.room_clearance = [0.0 if m <= self._empty_room else None for m in self.room_initial]
+
+    @property
+    def extra_columns(self):
+        """``timeseries.csv`` columns of the named exits and rooms (after :data:`TIMESERIES_COLUMNS`)."""
+        return self.named.columns if self.named else ()
+
+    @property
+    def _empty_room(self):
+        """A room holding at most this many persons is clear (``run.evacuated_tolerance`` of the crowd)."""
+        return self.scene.run.evacuated_tolerance * self.initial_mass
 
     # ------------------------------------------------------------------
     # state, as numbers and as FiPy variables
@@ -278,9 +293,13 @@ class Simulation:
         t0 = time.perf_counter()
         rho = self.transport(self.rho, self.ux, self.uy, dt, g.h, open_x=self.open_x, open_y=self.open_y)
         out = 0.0
+        named = self.named if self.named is not None and self.named.exit_names else None
+        by_exit = None
         if self.has_exits:  # uncapped exits absorb at once; capped ones wait for the projection
             flat = rho.ravel()
             out = float(flat[self._absorb].sum() * g.cell_area)
+            if named is not None:
+                by_exit = named.out_of_cells(self._absorb, flat[self._absorb])
             flat[self._absorb] = 0.0
         self.counters["transport_seconds"] += time.perf_counter() - t0
         lcp = None
@@ -302,10 +321,14 @@ class Simulation:
             rho.ravel()[self.operator.cells[z.rows]] += delta
             if self.has_exits:
                 out += float(np.dot(self.operator.exit_faces[z.rows], z.values) * g.cell_area)
+                if named is not None:
+                    by_exit = by_exit + named.out_of_pressure(self.operator.cells[z.rows], z.values)
             self.counters["projection_seconds"] += time.perf_counter() - t0
         if self._capped.size:  # what the doors let through this step
             flat = rho.ravel()
             out += float(flat[self._capped].sum() * g.cell_area)
+            if named is not None:
+                by_exit = by_exit + named.out_of_cells(self._capped, flat[self._capped])
             flat[self._capped] = 0.0
         lo = float(rho.min(initial=0.0))
         if over or self._capped.size:  # the projection or the doors changed rho since hi was taken
@@ -315,7 +338,7 @@ class Simulation:
             worst = int(np.argmax(excess))
             j, i = np.unravel_index(worst, rho.shape)
             return None, f"rho = {rho.flat[worst]:.6g} at {self.grid.cell_at(j, i)}"
-        return (rho, out, z, lcp, fallback, lo, hi), None
+        return (rho, out, z, lcp, fallback, lo, hi, by_exit), None
 
     def _project(self, rho, capped_over, upper):
         """The LCP of the step on a working set around the over-full cells and the last packed zone.
@@ -384,9 +407,11 @@ class Simulation:
                                   f"dt = {dt:.3g} s (after {halvings} halvings): {why}")
             dt *= 0.5
             halvings += 1
-        rho, out, z, lcp, fallback, lo, hi = res
+        rho, out, z, lcp, fallback, lo, hi, by_exit = res
         self.rho = rho
         self.evacuated += out
+        if by_exit is not None:
+            self.exit_evacuated = self.exit_evacuated + by_exit * self.grid.cell_area
         self.t += dt
         self.steps += 1
         self.counters["dt_halvings"] += halvings
@@ -405,6 +430,8 @@ class Simulation:
         self.max_density_seen = max(self.max_density_seen, hi)
         self.min_density_seen = min(self.min_density_seen, lo)
         self._track_evacuation(dt)
+        if self.named is not None and self.named.room_names:
+            self._track_rooms()
         return StepInfo(t=self.t, dt=dt, pressure=lcp is not None, lcp=lcp, halvings=halvings, fallback=fallback)
 
     def _track_evacuation(self, dt):
@@ -419,6 +446,14 @@ class Simulation:
                 s = 1.0 if frac <= f0 else (target - f0) / (frac - f0)
                 self.evacuation_times[lvl] = self.t - dt + s * dt
         self._prev_frac = frac
+
+    def _track_rooms(self):
+        """A room's clearance time: when it last became (and stays) clear; None while occupied."""
+        for k, m in enumerate(self.named.inside(self.rho, self.grid.cell_area)):
+            if m > self._empty_room:
+                self.room_clearance[k] = None
+            elif self.room_clearance[k] is None:
+                self.room_clearance[k] = self.t
 
     def advance_to(self, t_target, *, on_step=None, until=None):
         """Step until ``t == t_target`` (the last step is shortened to land on it).
@@ -450,7 +485,7 @@ class Simulation:
         flow = 0.0
         if prev is not None and self.t > prev["t"]:
             flow = (self.evacuated - prev["evacuated"]) / (self.t - prev["t"])
-        return {
+        row = {
             "t": self.t,
             "inside": inside,
             "evacuated": self.evacuated,
@@ -464,6 +499,12 @@ class Simulation:
             "lcp_iterations": self.counters["lcp_iterations"],
             "kkt_residual": self.max_kkt_residual,
         }
+        if self.named is not None:
+            for name, v in zip(self.named.exit_names, self.exit_evacuated):
+                row[f"evacuated_{name}"] = float(v)
+            for name, v in zip(self.named.room_names, self.named.inside(self.rho, self.grid.cell_area)):
+                row[f"inside_{name}"] = float(v)
+        return row
 
     def fronts(self):
         """Fronts of the current state (packed zone boundary and crowd edge)."""
@@ -506,13 +547,29 @@ class Simulation:
             "evacuation_times": {f"{int(round(lvl * 100))}%": v for lvl, v in self.evacuation_times.items()},
             "components": self.components(),
             "counters": dict(self.counters),
+            **self._named_summary(),
         }
+
+    def _named_summary(self):
+        """``exits``: persons out through each named exit and its share; ``rooms``: each clearance time."""
+        if self.named is None:
+            return {}
+        out = {}
+        if self.named.exit_names:
+            out["exits"] = {n: {"evacuated": float(v), "share": float(v / self.evacuated) if self.evacuated > 0 else None}
+                            for n, v in zip(self.named.exit_names, self.exit_evacuated)}
+        if self.named.room_names:
+            now = self.named.inside(self.rho, self.grid.cell_area)
+            out["rooms"] = {n: {"initial": float(m0), "inside": float(m), "clearance_time": c}
+                            for n, m0, m, c in zip(self.named.room_names, self.room_initial, now, self.room_clearance)}
+        return out
 
     # ------------------------------------------------------------------
     # state, for checkpoints
     # ------------------------------------------------------------------
     _STATE = ("rho", "z", "_z_older", "_z_dt", "t", "steps", "evacuated", "initial_mass", "counters",
-              "max_kkt_residual", "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac")
+              "max_kkt_residual", "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac",
+              "exit_evacuated", "room_clearance")
 
     def state(self) -> dict:
         """Everything that evolves, copied: :meth:`restore` of it continues the run bit for bit.
@@ -637,7 +694,7 @@ class Simulation:
                               else "t_end")
         for h in handlers:
             h.finish(self, summary)
-        ts = {k: np.array([r[k] for r in rows]) for k in TIMESERIES_COLUMNS}
+        ts = {k: np.array([r[k] for r in rows]) for k in TIMESERIES_COLUMNS + self.extra_columns}
         result = Result(timeseries=ts, summary=summary, simulation=self)
         if interrupted:
             raise Interrupted(result)

@@ -51,6 +51,8 @@ __all__ = ["THIN_CELLS", "thin_part", "touched_cells", "check_openings", "cell_c
 THIN_CELLS = 1.5
 #: parts of a wall smaller than this fraction of a cell's area are round-off of the opening
 _SLIVER = 1e-9
+#: areas are shrunk by this fraction of a cell before their touched cells are found (round-off)
+_ROUNDOFF = 1e-6
 #: wall pieces are split into chunks of at most this many cells across before their cells are tested
 _CHUNK_CELLS = 32
 
@@ -99,6 +101,9 @@ def touched_cells(geom, *, x0, y0, h, nx, ny):
     if geom is None or geom.is_empty:
         return out
     for piece in _chunks(geom, h):
+        if piece.area > 0:  # round-off of a wall that ends on a grid line must not touch the next cell
+            shrunk = piece.buffer(-_ROUNDOFF * h, join_style="mitre")
+            piece = shrunk if not shrunk.is_empty else piece.boundary
         bx0, by0, bx1, by1 = piece.bounds
         i0 = max(0, int(np.floor((bx0 - x0) / h)) - 1)
         i1 = min(nx, int(np.floor((bx1 - x0) / h)) + 2)
