@@ -25,6 +25,16 @@ import shapely
 __all__ = ["Rect", "Disk", "Polygon", "Point", "Region", "Shape", "polygon_self_intersects", "invalid_reason"]
 
 
+def _intersects_xy(geom, x, y):
+    """``shapely.intersects_xy`` on the points inside the geometry's bounding box only (the rest: False)."""
+    x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+    x0, y0, x1, y1 = geom.bounds
+    sel = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+    out = np.zeros(x.shape, dtype=bool)
+    out[sel] = shapely.intersects_xy(geom, x[sel], y[sel])
+    return out
+
+
 #: segments per quarter circle of a disk's polygon (:attr:`Disk.geometry`)
 DISK_SEGMENTS = 32
 
@@ -107,7 +117,7 @@ class Polygon:
         >>> tri.contains(np.array([0.2, 0.8]), np.array([0.2, 0.8]))
         array([ True, False])
         """
-        return shapely.intersects_xy(self.geometry, x, y)
+        return _intersects_xy(self.geometry, x, y)
 
     @property
     def bbox(self):
@@ -193,7 +203,7 @@ class Region:
     def contains(self, x, y):
         if self.is_line:
             return np.zeros(np.broadcast(np.asarray(x), np.asarray(y)).shape, dtype=bool)
-        return shapely.intersects_xy(self.geom, x, y)
+        return _intersects_xy(self.geom, x, y)
 
     @property
     def bbox(self):
