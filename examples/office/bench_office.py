@@ -27,7 +27,7 @@ def timed(f, *a, **k):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=float, nargs="+", default=[0.05, 0.1, 0.2])
-    ap.add_argument("--schemes", nargs="+", default=["upwind", "muscl"])
+    ap.add_argument("--schemes", nargs="*", default=["upwind", "muscl"], help="none: no continuum runs")
     ap.add_argument("--ca-runs", type=int, default=5)
     args = ap.parse_args(argv)
 
