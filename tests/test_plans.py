@@ -115,6 +115,11 @@ def test_a_geojson_plan_closes_its_floor_and_counts_what_it_ignores(tmp_path):
     assert g.floor.sum() * g.cell_area == pytest.approx(8 * 4, abs=8 * 0.2 + 4 * 0.2)  # less the partition's cells
     assert not g.floor[(g.xc < 0) | (g.xc > 8) | (g.yc < 0) | (g.yc > 4)].any()  # outside is not floor
     assert s.to_dict()["domain"]["plan"] == str(tmp_path / "floor.geojson")
+    fc = two_rooms()
+    fc["features"][3]["properties"]["capacity"] = 1.3  # the exit's door capacity
+    with pytest.warns(UserWarning, match="furniture"):
+        g = build_grid(load_scene(plan_scene(tmp_path, fc)))
+    assert g.capped.any() and np.all(g.capacity[g.capped] == 1.3)
 
 
 def test_a_geojson_plan_without_a_door_is_refused_as_unreachable(tmp_path):
@@ -189,6 +194,7 @@ def two_rooms_dxf(path, *, units=4, door=True):
         msp.add_line((4000, 1500), (4000, 4000), dxfattribs={"layer": "A-WALL"})
     msp.add_arc((6000, 4000), 500, 210, 330, dxfattribs={"layer": "A-WALL"})  # a curved screen, free-standing
     msp.add_circle((2000, 2000), 200, dxfattribs={"layer": "COLUMNS"})
+    msp.add_ellipse((6000, 2000), major_axis=(400, 0), ratio=0.5, dxfattribs={"layer": "COLUMNS"})  # closed
     msp.add_polyline2d([(6500, 500), (7000, 500), (7000, 800), (6500, 800)], close=True, dxfattribs={"layer": "COLUMNS"})
     desk = doc.blocks.new("DESK")
     desk.add_lwpolyline([(0, 0), (800, 0), (800, 400), (0, 400)], close=True)  # layer 0: takes the INSERT's
@@ -208,7 +214,8 @@ def test_a_dxf_plan_in_millimetres_with_every_entity_kind(tmp_path):
         s = load_scene(_dxf_scene(tmp_path, DXF_LAYERS))
     d = s.domain
     assert [e.name for e in d.all_exit] == ["east door"]
-    assert len(d.all_wall) == 1 + 3 + 2 + 2  # hatch, line, bulged polyline, arc; circle, polyline; 2 desks
+    assert len(d.all_wall) == 1 + 3 + 3 + 2  # hatch, line, bulged polyline, arc; circle, ellipse, polyline; 2 desks
+    assert d.all_wall[5].area == pytest.approx(np.pi * 0.4 * 0.2, rel=0.02)  # the ellipse, flattened to 5 mm
     g = build_grid(s)
     labels, n = cell_components(g.floor | g.exit)
     assert n == 1
@@ -217,7 +224,7 @@ def test_a_dxf_plan_in_millimetres_with_every_entity_kind(tmp_path):
     def at(x, y):
         return solid[int((y + 0.2) / g.h), int((x + 0.2) / g.h)]
 
-    assert at(2.0, 2.0) and at(6.7, 0.6)  # the column (CIRCLE) and the closed POLYLINE
+    assert at(2.0, 2.0) and at(6.7, 0.6) and at(6.3, 2.0)  # the column (CIRCLE), the closed POLYLINE, the ELLIPSE
     assert at(0.9, 3.2) and at(4.8, 0.9)  # both desks (INSERT; the second rotated by 90 degrees)
     assert at(4.0, 0.7) and not at(4.0, 2.0)  # the LINE partition, and its door
     assert at(4.0 + 1.5 * 0.2 / 2, 3.25) or at(4.0 + 0.2 * 0.75, 3.25)  # the bulge bows into room B
