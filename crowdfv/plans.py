@@ -9,6 +9,7 @@ which is said by layer::
     exit = ["EXIT"]
     floor = ["ROOM*"]
     obstacle = ["COLUMNS"]         # solid, like walls
+    ignore = ["A-ANNO"]            # left out on purpose: no warning
 
 A GeoJSON feature's layer is its ``layer`` property; without
 ``[domain.layers]`` the layers ``wall``, ``exit``, ``floor`` and ``obstacle``
@@ -30,7 +31,8 @@ DXF units come from ``$INSUNITS`` (``domain.plan_units`` overrides it and is
 required when the drawing is unitless); GeoJSON is in metres unless
 ``domain.plan_units`` says otherwise. Blocks (INSERT) are expanded, entities
 on layer ``0`` inside a block taking the INSERT's layer. Every entity that is
-not used is counted, in one ``UserWarning`` line per layer. Every problem is
+not used is counted, in one ``UserWarning`` line per layer (except on the
+layers mapped to ``ignore``). Every problem is
 a one-line :class:`~crowdfv.scene.SceneError` on ``domain.plan``.
 
 Examples
@@ -106,7 +108,7 @@ def read_plan(path, *, layers, units, bounds, source, key="domain.plan") -> Plan
     suffix = path.suffix.lower()
     if suffix in (".geojson", ".json"):
         items, ignored, scale = _read_geojson(path, units, fail)
-        default = {role: [role] for role in PLAN_ROLES}
+        default = {role: [role] for role in PLAN_ROLES if role != "ignore"}
     elif suffix == ".dxf":
         items, ignored, scale = _read_dxf(path, units, fail)
         default = None
@@ -117,7 +119,7 @@ def read_plan(path, *, layers, units, bounds, source, key="domain.plan") -> Plan
         if default is None:
             fail(f"a DXF plan needs [domain.layers] (wall = [...], exit = [...], floor = [...]); "
                  f"its layers: {', '.join(found) or 'none'}", "domain.layers")
-        role_of = {lay: lay for lay in found if lay in PLAN_ROLES}
+        role_of = {lay: lay for lay in found if lay in default}
     else:
         role_of = {}
         for role, globs in layers.items():
@@ -136,6 +138,8 @@ def _assemble(items, ignored, role_of, *, scale, bounds, fail, name):
     labels = defaultdict(list)  # texts on floor/exit layers: (point, text)
     for it in items:
         role = role_of.get(it.layer)
+        if role == "ignore":
+            continue
         if role is None:
             ignored[it.layer][it.kind] += 1
             continue
@@ -165,7 +169,7 @@ def _assemble(items, ignored, role_of, *, scale, bounds, fail, name):
             continue
         by_role[role].append((g, it))
     for layer, counts in sorted(ignored.items()):
-        if counts:
+        if counts and role_of.get(layer) != "ignore":
             total = sum(counts.values())
             what = ", ".join(f"{n} {k}" for k, n in sorted(counts.items()))
             warnings.warn(f"{name}: layer {layer!r}: {total} entit{'y' if total == 1 else 'ies'} ignored ({what})",

@@ -108,8 +108,9 @@ class ExitSpec:
     name: str | None = None
 
 
-#: roles of a plan's layers (``[domain.layers]``); obstacles are solid like walls
-PLAN_ROLES = ("wall", "exit", "floor", "obstacle")
+#: roles of a plan's layers (``[domain.layers]``); obstacles are solid like walls; ``ignore``: layers
+#: left out on purpose (annotation, furniture that people walk around in reality), without a warning
+PLAN_ROLES = ("wall", "exit", "floor", "obstacle", "ignore")
 #: ``[domain] plan_units``: metres per drawing unit
 PLAN_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254, "ft": 0.3048}
 

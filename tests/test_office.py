@@ -19,10 +19,7 @@ ROOMS = ["office 1", "office 2", "office 3", "office 4", "office 5", "office 6",
 
 
 def load(path):
-    if path.suffix == ".toml" and "geojson" in path.name:
-        return load_scene(path)
-    with pytest.warns(UserWarning, match=r"office.dxf: layer 'A-ANNO': 2 entities ignored \(1 DIMENSION, 1 TEXT\)"):
-        return load_scene(path)
+    return load_scene(path)  # the annotation layer is mapped to "ignore": no warning
 
 
 @pytest.fixture(scope="module")
@@ -52,6 +49,13 @@ def test_the_dxf_and_the_geojson_give_the_same_grid(regenerated, cell):
         np.testing.assert_array_equal(g.exit, grids[0].exit)
     g = grids[0]
     assert 0.75 * 40 * 20 < (g.floor.sum() + g.exit.sum()) * g.cell_area < 40 * 20  # less walls, desks, columns
+
+
+def test_without_the_ignore_role_the_annotation_is_counted(regenerated):
+    text = (regenerated / "office.toml").read_text().replace('ignore = ["A-ANNO"]', "")
+    (regenerated / "unmapped.toml").write_text(text)
+    with pytest.warns(UserWarning, match=r"office.dxf: layer 'A-ANNO': 2 entities ignored \(1 DIMENSION, 1 TEXT\)"):
+        load_scene(regenerated / "unmapped.toml")
 
 
 def test_the_office_runs_on_a_coarse_grid(tmp_path):
