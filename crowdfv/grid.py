@@ -33,7 +33,7 @@ import numpy as np
 import shapely
 
 from .scene import Scene, SceneError
-from .walls import check_openings, thin_part, touched_cells
+from .walls import check_openings, crossing_cells, thin_part
 
 __all__ = ["Grid", "build_grid", "face_neighbours", "initial_density", "fipy_face_vector", "MAP_LEGEND", "read_floor_plan"]
 
@@ -225,10 +225,10 @@ def build_grid(scene: Scene, *, cell: float | None = None) -> Grid:
     exit &= in_box
     wall = map_wall | _union(d.all_wall, xc, yc)
     wall_area, wall_lines = _wall_geometry(d.all_wall)
-    if d.all_wall:  # thin walls and lines, less the doors cut into them: every cell they touch (crowdfv.walls)
+    if d.all_wall:  # thin walls and lines, less the doors cut into them, cut every face they cross (crowdfv.walls)
         doors = shapely.union_all([e.shape.geometry for e in d.all_exit])
         thin = shapely.union_all([thin_part(wall_area.difference(doors), h=h), wall_lines.difference(doors)])
-        wall |= touched_cells(thin, x0=x0, y0=y0, h=h, nx=nx, ny=ny)
+        wall |= crossing_cells(thin, blocked=wall | ~in_box, keep=exit, x0=x0, y0=y0, h=h, nx=nx, ny=ny)
     floor = base_floor & ~wall & ~exit & in_box
     grid = Grid(x0=float(x0), y0=float(y0), h=h, nx=nx, ny=ny, floor=floor, exit=exit, source=src,
                 capacity=capacity)

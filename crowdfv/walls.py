@@ -1,4 +1,4 @@
-"""Walls that survive any cell size: conservative rasterisation of thin walls, and the opening check.
+"""Walls that survive any cell size: thin walls cut every face they cross, and the opening check.
 
 A cell belongs to a wall when its centre lies inside the wall (the rule of
 every shape, :mod:`crowdfv.shapes`). That rule keeps a wall whose thickness
@@ -9,23 +9,25 @@ and people walk through it. A DXF ``LINE`` has no thickness at all.
 
 The rule here, applied by :func:`crowdfv.grid.build_grid`:
 
-* The *thin* part of the walls (the part a disk of diameter
+* Along the *thin* part of the walls (the part a square of
   :data:`THIN_CELLS` cells cannot sweep, found by a morphological opening
   with mitred corners, so square corners of thick walls are not thin) and
-  every zero-thickness wall (lines, arcs) is rasterised *conservatively*:
-  every cell the wall touches is solid (for areas: whose interior the wall's
-  interior meets; for lines: whose closed square the line meets). A chain of
-  face-neighbour cells that avoids every such cell is a connected set that
-  avoids the wall, so it cannot cross the wall: the wall separates at every
-  cell size, its two sides never leak into each other.
-* Thick walls keep the cell-centre rule, so scenes whose walls are at least
-  1.5 cells thick rasterise exactly as before.
-* Exits still win over walls (doors are cut into walls).
-* A gap between walls (a door) loses up to one cell at each jamb. A gap the
-  grid closes altogether would silently disconnect two rooms; instead
-  :func:`check_openings` compares the connected parts of the continuous floor
-  with those of the grid and raises a one-line :class:`~crowdfv.scene.SceneError`
-  naming where the opening is and the cell size that closes it.
+  along every zero-thickness wall (lines, arcs), every pair of face-neighbour
+  cells whose centre-to-centre segment meets the wall gets one solid cell
+  (the one nearer the wall), unless the centre rule made one of them solid
+  already (:func:`crossing_cells`). A walk from centre to centre through free
+  cells then never meets the wall, so it cannot cross it: the wall separates
+  at every cell size. Where the centre rule already separates nothing is
+  added, and thick walls keep the centre rule alone, so the example scenes
+  rasterise exactly as before.
+* Exits still win over walls (doors are cut into walls first; an exit cell
+  is never the one made solid, its neighbour is).
+* A gap between walls (a door) keeps its width to within half a cell at each
+  jamb, as with the centre rule. A gap the grid closes altogether would
+  silently disconnect two rooms; instead :func:`check_openings` compares the
+  connected parts of the continuous floor with those of the grid and raises a
+  one-line :class:`~crowdfv.scene.SceneError` naming where the opening is and
+  the cell size that closes it.
 
 Examples
 --------
@@ -35,8 +37,10 @@ Examples
 True
 >>> thin_part(shapely.box(0.0, 0.0, 1.0, 3.0), h=0.25).is_empty
 True
->>> touched_cells(wall, x0=0.0, y0=0.0, h=0.25, nx=24, ny=12).sum(axis=0).nonzero()[0].tolist()
-[11, 12]
+>>> none = np.zeros((12, 24), dtype=bool)
+>>> cut = crossing_cells(wall, blocked=none, keep=none, x0=0.0, y0=0.0, h=0.25, nx=24, ny=12)
+>>> cut.sum(axis=0).nonzero()[0].tolist(), int(cut.sum())        # one column, every row
+([11], 12)
 """
 
 from __future__ import annotations
@@ -44,14 +48,14 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-__all__ = ["THIN_CELLS", "thin_part", "touched_cells", "check_openings", "cell_components"]
+__all__ = ["THIN_CELLS", "thin_part", "crossing_cells", "check_openings", "cell_components"]
 
 #: walls thinner than this many cells are rasterised conservatively (the centre rule keeps walls
 #: of one cell and more; the margin covers slanted walls and round-off at the sides)
 THIN_CELLS = 1.5
 #: parts of a wall smaller than this fraction of a cell's area are round-off of the opening
 _SLIVER = 1e-9
-#: areas are shrunk by this fraction of a cell before their touched cells are found (round-off)
+#: areas are shrunk by this fraction of a cell before the segments that meet them are found (round-off)
 _ROUNDOFF = 1e-6
 #: wall pieces are split into chunks of at most this many cells across before their cells are tested
 _CHUNK_CELLS = 32
@@ -94,30 +98,54 @@ def _chunks(geom, h):
                     yield piece
 
 
-def touched_cells(geom, *, x0, y0, h, nx, ny):
-    """Cells (``(ny, nx)`` mask) that ``geom`` touches: for areas, the cells whose interior its interior
-    meets; for lines and points, the cells whose closed square it meets."""
+def crossing_cells(geom, *, blocked, keep, x0, y0, h, nx, ny):
+    """Cells to make solid so that no pair of face neighbours joins across ``geom`` (``(ny, nx)`` mask).
+
+    For every pair of face-neighbour cells whose centre-to-centre segment
+    meets ``geom``, and neither of which is ``blocked`` already (walls by the
+    centre rule), the cell whose centre is nearer to ``geom`` becomes solid
+    (the lower one on a tie); a ``keep`` cell (an exit) is never chosen, its
+    neighbour is. Every walk from centre to centre through free cells then
+    avoids ``geom``, so it cannot cross it; and where the centre rule already
+    separates, nothing is added.
+    """
     out = np.zeros((ny, nx), dtype=bool)
     if geom is None or geom.is_empty:
         return out
     for piece in _chunks(geom, h):
-        if piece.area > 0:  # round-off of a wall that ends on a grid line must not touch the next cell
+        if piece.area > 0:  # round-off of a wall that ends on a grid line must not reach the next centre
             shrunk = piece.buffer(-_ROUNDOFF * h, join_style="mitre")
             piece = shrunk if not shrunk.is_empty else piece.boundary
         bx0, by0, bx1, by1 = piece.bounds
-        i0 = max(0, int(np.floor((bx0 - x0) / h)) - 1)
-        i1 = min(nx, int(np.floor((bx1 - x0) / h)) + 2)
-        j0 = max(0, int(np.floor((by0 - y0) / h)) - 1)
-        j1 = min(ny, int(np.floor((by1 - y0) / h)) + 2)
-        if i0 >= i1 or j0 >= j1:
+        i0 = max(0, int(np.floor((bx0 - x0) / h - 0.5)) - 1)
+        i1 = min(nx, int(np.floor((bx1 - x0) / h + 0.5)) + 2)
+        j0 = max(0, int(np.floor((by0 - y0) / h - 0.5)) - 1)
+        j1 = min(ny, int(np.floor((by1 - y0) / h + 0.5)) + 2)
+        if i1 - i0 < 1 or j1 - j0 < 1:
             continue
-        ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1))
-        cells = shapely.box(x0 + ii * h, y0 + jj * h, x0 + (ii + 1) * h, y0 + (jj + 1) * h)
         shapely.prepare(piece)
-        hit = shapely.intersects(piece, cells)
-        if piece.area > 0:
-            hit &= ~shapely.touches(piece, cells)  # interiors meet, not only the boundaries
-        out[j0:j1, i0:i1] |= hit
+        jj, ii = np.mgrid[j0:j1, i0:i1]
+        stop = blocked | out
+        for dj, di in ((0, 1), (1, 0)):
+            a_j, a_i = jj[: jj.shape[0] - dj, : jj.shape[1] - di], ii[: ii.shape[0] - dj, : ii.shape[1] - di]
+            a_j, a_i = a_j.ravel(), a_i.ravel()
+            b_j, b_i = a_j + dj, a_i + di
+            free = ~(stop[a_j, a_i] | stop[b_j, b_i]) & ~(keep[a_j, a_i] & keep[b_j, b_i])
+            a_j, a_i, b_j, b_i = a_j[free], a_i[free], b_j[free], b_i[free]
+            if a_j.size == 0:
+                continue
+            ax, ay = x0 + (a_i + 0.5) * h, y0 + (a_j + 0.5) * h
+            bx, by = x0 + (b_i + 0.5) * h, y0 + (b_j + 0.5) * h
+            segs = shapely.linestrings(np.stack([np.stack([ax, ay], -1), np.stack([bx, by], -1)], 1))
+            hit = shapely.intersects(piece, segs)
+            if not hit.any():
+                continue
+            a_j, a_i, b_j, b_i = a_j[hit], a_i[hit], b_j[hit], b_i[hit]
+            da = shapely.distance(piece, shapely.points(ax[hit], ay[hit]))
+            db = shapely.distance(piece, shapely.points(bx[hit], by[hit]))
+            pick_a = (da <= db) & ~keep[a_j, a_i] | keep[b_j, b_i]
+            out[a_j[pick_a], a_i[pick_a]] = True
+            out[b_j[~pick_a], b_i[~pick_a]] = True
     return out
 
 

@@ -226,7 +226,7 @@ def test_a_dxf_plan_in_millimetres_with_every_entity_kind(tmp_path):
 
     assert at(2.0, 2.0) and at(6.7, 0.6) and at(6.3, 2.0)  # the column (CIRCLE), the closed POLYLINE, the ELLIPSE
     assert at(0.9, 3.2) and at(4.8, 0.9)  # both desks (INSERT; the second rotated by 90 degrees)
-    assert at(4.0, 0.7) and not at(4.0, 2.0)  # the LINE partition, and its door
+    assert (at(3.95, 0.7) or at(4.05, 0.7)) and not (at(3.95, 2.0) or at(4.05, 2.0))  # the LINE, and its door
     assert at(4.0 + 1.5 * 0.2 / 2, 3.25) or at(4.0 + 0.2 * 0.75, 3.25)  # the bulge bows into room B
     assert at(6.0, 3.5)  # the ARC's lowest point
     assert g.floor.sum() > 0 and not g.floor[(g.xc < 0) | (g.xc > 8)].any()

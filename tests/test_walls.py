@@ -46,22 +46,19 @@ def _door_width(g):
 
 
 def test_a_partition_door_gives_the_same_evacuation_time_at_every_cell_size():
-    """T90 at 0.1-0.3 m against 0.05 m: never faster than the reference beyond the first-order error
-    (a leaking wall is faster), never slower than the door's lost width explains (conservative walls
-    lose at most one cell at each jamb)."""
-    times, widths = {}, {}
+    """T90 at 0.1-0.3 m within the first-order discretisation error of the 0.05 m result (measured: 1.4 %,
+    4.3 % and 2.4 % at 0.1, 0.2 and 0.3 m); a leaking wall is 23 % faster at 0.2 m. The grid's door is
+    the real one to within half a cell at each jamb."""
+    times = {}
     for h in CELLS:
         sim = Simulation(partition(h))
         sim.run()
         times[h] = sim.evacuation_times[0.9]
-        widths[h] = _door_width(sim.grid)
+        assert abs(_door_width(sim.grid) - (DOOR[1] - DOOR[0])) <= h + 1e-9, h
         assert sim.evacuated > 0.999 * sim.initial_mass
-    ref, w_ref = times[0.05], DOOR[1] - DOOR[0]
+    ref = times[0.05]
     for h in CELLS[1:]:
-        assert w_ref - 2 * h - 1e-9 <= widths[h] <= w_ref + 1e-9, (h, widths[h])
-        first_order = 0.4 * h  # relative error per metre of cell, measured 0.03 at 0.1 m, 0.065 at 0.2 m
-        assert times[h] >= ref * (1 - first_order), (h, times)
-        assert times[h] <= ref * (w_ref / widths[h]) * (1 + first_order), (h, times, widths)
+        assert abs(times[h] - ref) <= 0.4 * h * ref, (h, times)  # 0.4 h: relative error per metre of cell
 
 
 @pytest.mark.parametrize("h", CELLS)
