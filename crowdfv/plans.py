@@ -21,7 +21,7 @@ Geometry, by role:
 
 * walls and obstacles: closed outlines (closed polylines, circles, hatches,
   polygons) are solid areas; open ones (lines, arcs, open polylines) are walls
-  of zero thickness, rasterised conservatively (:mod:`crowdfv.walls`);
+  of zero thickness, which cut every face they cross (:mod:`crowdfv.walls`);
 * exits and floor: closed outlines only;
 * without any floor entity the floor is every face the walls and exits close
   (faces narrower than :data:`MIN_ROOM_WIDTH`, the inside of a wall drawn as

@@ -175,7 +175,7 @@ class Region:
     """Any shapely geometry: polygons with holes, multipolygons, or lines (walls of zero thickness).
 
     Areas contain the points inside or on their boundary (as :class:`Rect`);
-    lines contain no cell centre (walls rasterise them conservatively, see
+    lines contain no cell centre (as walls they cut every face they cross, see
     :mod:`crowdfv.walls`).
 
     >>> r = Region(shapely.from_wkt("POLYGON ((0 0, 4 0, 4 4, 0 4, 0 0), (1 1, 3 1, 3 3, 1 3, 1 1))"))

@@ -51,9 +51,10 @@ def main(argv=None):
                 shape = f"{g.nx} x {g.ny}"
         print(f"| {scene.domain.plan.name} | {t_import:.2f} | " + " | ".join(f"{t:.2f}" for t in times) + f" | {shape} |")
 
-    print()
-    print("| scheme | cell (m) | persons | 50 % (s) | 90 % (s) | 100 % (s) | stair A share | wall (s) |")
-    print("|---|---|---|---|---|---|---|---|")
+    if args.schemes:
+        print()
+        print("| scheme | cell (m) | persons | 50 % (s) | 90 % (s) | 100 % (s) | stair A share | wall (s) |")
+        print("|---|---|---|---|---|---|---|---|")
     base = scenes["office.toml"]
     for scheme in args.schemes:
         for h in args.cells:
