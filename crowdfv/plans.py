@@ -46,8 +46,8 @@ Examples
 >>> path = pathlib.Path(tempfile.mkdtemp()) / "floor.geojson"
 >>> _ = path.write_text(json.dumps(fc))
 >>> plan = read_plan(path, layers={}, units=None, bounds=(0, 0, 4.2, 3), source="<doc>")
->>> plan.floor_names, [e.name for e in plan.exit], plan.floor[0].area
-(('hall',), ['door'], 12.0)
+>>> [f.name for f in plan.floor], [e.name for e in plan.exit], plan.floor[0].area
+(['hall'], ['door'], 12.0)
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ import shapely.affinity
 import shapely.geometry
 
 from .scene import PLAN_ROLES, PLAN_UNITS, ExitSpec, PlanShapes, SceneError
-from .shapes import Region, invalid_reason
+from .shapes import Named, Region, invalid_reason
 
 __all__ = ["read_plan", "MIN_ROOM_WIDTH", "plan_geometry"]
 
@@ -129,10 +129,10 @@ def read_plan(path, *, layers, units, bounds, source, key="domain.plan") -> Plan
                     fail(f"no layer matches {g!r}; its layers: {', '.join(found) or 'none'}", f"domain.layers.{role}")
                 for lay in hits:
                     role_of.setdefault(lay, role)
-    return _assemble(items, ignored, role_of, scale=scale, bounds=bounds, fail=fail, name=name)
+    return _assemble(items, ignored, role_of, scale=scale, bounds=bounds, fail=fail, name=name, path=path)
 
 
-def _assemble(items, ignored, role_of, *, scale, bounds, fail, name):
+def _assemble(items, ignored, role_of, *, scale, bounds, fail, name, path):
     ignored = defaultdict(Counter, {k: Counter(v) for k, v in ignored.items()})
     by_role = defaultdict(list)
     labels = defaultdict(list)  # texts on floor/exit layers: (point, text)
@@ -207,8 +207,7 @@ def _assemble(items, ignored, role_of, *, scale, bounds, fail, name):
             fail("the walls close no floor (no room is closed by walls and exits: a gap in the outer walls, "
                  "or an exit not drawn over its door?); or map a floor layer in [domain.layers]")
         floor = [(Region(f), None) for f in shapely.get_parts(faces)]
-    names = tuple(n for _, n in floor)
-    return PlanShapes(floor=tuple(f for f, _ in floor), floor_names=names if any(names) else (),
+    return PlanShapes(path=path, floor=tuple(f if n is None else Named(f, n) for f, n in floor),
                       wall=tuple(walls), exit=tuple(exits))
 
 

@@ -23,6 +23,7 @@ crowdfv.scene.SceneError: <dict>: domain.cel: unknown key (did you mean 'cell'?)
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import math
@@ -34,7 +35,7 @@ from typing import Any
 
 import shapely
 
-from .shapes import Disk, Point, Polygon, Rect, Region, Shape, invalid_reason, polygon_self_intersects
+from .shapes import Disk, Named, Point, Polygon, Rect, Region, Shape, invalid_reason, polygon_self_intersects
 
 __all__ = [
     "SceneError",
@@ -69,6 +70,8 @@ PRESETS = {
     "balanced": {"scheme": "muscl", "limiter": "mc", "cfl": 1.0, "refine": 1},
     "accurate": {"scheme": "muscl", "limiter": "mc", "cfl": 1.0, "refine": 2},
 }
+#: Storage types of the streamed fields (``[output] fields_dtype``).
+FIELD_DTYPES = ("float64", "float32")
 #: Neighbourhoods of the cellular automaton (``[ca] neighbourhood``).
 NEIGHBOURHOODS = ("von_neumann", "moore")
 
@@ -117,10 +120,13 @@ PLAN_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254, "ft": 0.3048}
 
 @dataclass(frozen=True)
 class PlanShapes:
-    """What a floor plan file (``[domain] plan``) adds to the domain (see :mod:`crowdfv.plans`)."""
+    """A floor plan file (``[domain] plan``) as read: its path and the shapes it adds (see :mod:`crowdfv.plans`).
 
+    Floor shapes with a name are :class:`~crowdfv.shapes.Named`.
+    """
+
+    path: Path
     floor: tuple[Shape, ...] = ()
-    floor_names: tuple[str | None, ...] = ()
     wall: tuple[Shape, ...] = ()
     exit: tuple[ExitSpec, ...] = ()
 
@@ -133,37 +139,37 @@ class Domain:
     wall: tuple[Shape, ...] = ()
     exit: tuple[ExitSpec, ...] = ()
     map: Path | None = None
-    #: a DXF or GeoJSON floor plan whose shapes join floor, wall and exit
-    plan: Path | None = None
+    #: a DXF or GeoJSON floor plan whose shapes join floor, wall and exit (a path, read by
+    #: :func:`parse_scene` into :class:`PlanShapes`)
+    plan: PlanShapes | Path | None = None
     #: ``(role, (layer glob, ...))`` pairs: which layers of the plan are walls, exits, floor, obstacles
     layers: tuple[tuple[str, tuple[str, ...]], ...] = ()
     #: drawing units of the plan (overrides a DXF's ``$INSUNITS``; GeoJSON defaults to metres)
     plan_units: str | None = None
-    #: names of the floor shapes (None: unnamed), parallel to ``floor``; empty when none is named
-    floor_names: tuple[str | None, ...] = ()
-    plan_shapes: PlanShapes | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def _plan(self):
+        return self.plan if isinstance(self.plan, PlanShapes) else None
 
     @property
     def all_floor(self):
         """Floor shapes of the scene and of the plan."""
-        return self.floor + (self.plan_shapes.floor if self.plan_shapes else ())
+        return self.floor + (self._plan.floor if self._plan else ())
 
     @property
     def all_wall(self):
         """Walls and obstacles of the scene and of the plan."""
-        return self.wall + (self.plan_shapes.wall if self.plan_shapes else ())
+        return self.wall + (self._plan.wall if self._plan else ())
 
     @property
     def all_exit(self):
         """Exits of the scene and of the plan."""
-        return self.exit + (self.plan_shapes.exit if self.plan_shapes else ())
+        return self.exit + (self._plan.exit if self._plan else ())
 
     @property
     def rooms(self):
         """``(name, shape)`` of every named floor shape, of the scene and of the plan."""
-        names = (self.floor_names or (None,) * len(self.floor)) + (
-            (self.plan_shapes.floor_names or (None,) * len(self.plan_shapes.floor)) if self.plan_shapes else ())
-        return tuple((n, f) for n, f in zip(names, self.all_floor) if n is not None)
+        return tuple((f.name, f) for f in self.all_floor if isinstance(f, Named))
 
 
 @dataclass(frozen=True)
@@ -210,8 +216,14 @@ class RunParams:
 
 @dataclass(frozen=True)
 class OutputParams:
+    #: stream rho and p at every output time to ``fields.nc`` (netCDF-4)
     fields: bool = True
+    #: track the fronts and stream them to ``fronts.nc``
     fronts: bool = True
+    #: storage of the fields: "float64" or "float32" (half the size)
+    fields_dtype: str = "float64"
+    #: zlib-compress the fields (smaller files, costlier outputs)
+    fields_compression: bool = False
 
 
 @dataclass(frozen=True)
@@ -275,14 +287,12 @@ class Scene:
 
 
 def _to_plain(obj):
-    if isinstance(obj, (Rect, Disk, Polygon, Point, Region)):
+    if isinstance(obj, (Rect, Disk, Polygon, Point, Region, Named)):
         return obj.to_toml()
+    if isinstance(obj, PlanShapes):
+        return str(obj.path)
     if isinstance(obj, Domain):
-        d = {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)
-             if f.name not in ("plan_shapes", "floor_names", "layers")}
-        for entry, name in zip(d["floor"], obj.floor_names):
-            if name is not None:
-                entry["name"] = name
+        d = {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
         d["layers"] = {role: list(globs) for role, globs in obj.layers}
         return d
     if isinstance(obj, (ExitSpec, Group)):
@@ -306,59 +316,81 @@ _SHAPE_KEYS = ("rect", "disk", "polygon", "polygon_wkt", "line_wkt", "point")
 #: shape keys of areas (every shape list takes them)
 _AREA_KEYS = ("rect", "disk", "polygon", "polygon_wkt")
 
-# kind names: "float", "pos", "nonneg", "int", "bool", "str", "bounds", "path", "shapes:<extra>", "choice:<a|b>"
-_SECTIONS: dict[str, dict[str, tuple[str, Any]]] = {
+# kind names: "float", "pos", "nonneg", "int", "bool", "str", "bounds", "path", "shapes:<extra>", "choice:<a|b>";
+# a key's default is the default of its field in the section's dataclass (:data:`_CLASSES`)
+_SECTIONS: dict[str, dict[str, str | tuple[str, tuple]]] = {
     "domain": {
-        "bounds": ("bounds", _REQUIRED),
-        "cell": ("pos", _REQUIRED),
-        "floor": ("shapes:name", ()),
-        "wall": ("shapes:line", ()),
-        "exit": ("shapes:capacity", ()),
-        "map": ("path", None),
-        "plan": ("path", None),
-        "layers": ("layers", ()),
-        "plan_units": ("choice_or_none", tuple(PLAN_UNITS), None),
+        "bounds": "bounds",
+        "cell": "pos",
+        "floor": "shapes:name",
+        "wall": "shapes:line",
+        "exit": "shapes:capacity",
+        "map": "path",
+        "plan": "path",
+        "layers": "layers",
+        "plan_units": ("choice_or_none", tuple(PLAN_UNITS)),
     },
     "crowd": {
-        "max_density": ("pos", 1.0),
-        "speed": ("pos", 1.0),
-        "group": ("shapes:density", ()),
+        "max_density": "pos",
+        "speed": "pos",
+        "group": "shapes:density",
     },
-    "desired": {"targets": ("shapes:point", ())},
+    "desired": {"targets": "shapes:point"},
     "run": {
-        "t_end": ("nonneg", _REQUIRED),
-        "preset": ("choice_or_none", tuple(PRESETS), None),
-        "cfl": ("cfl", 1.0),
-        "scheme": ("choice", SCHEMES, "upwind"),
-        "limiter": ("choice", LIMITERS, "mc"),
-        "output_every": ("pos", 1.0),
-        "evacuated_tolerance": ("fraction", 1e-4),
-        "stop_when_evacuated": ("bool", True),
-        "max_dt_halvings": ("int", 8),
-        "refine": ("posint", 1),
+        "t_end": "nonneg",
+        "preset": ("choice_or_none", tuple(PRESETS)),
+        "cfl": "cfl",
+        "scheme": ("choice", SCHEMES),
+        "limiter": ("choice", LIMITERS),
+        "output_every": "pos",
+        "evacuated_tolerance": "fraction",
+        "stop_when_evacuated": "bool",
+        "max_dt_halvings": "int",
+        "refine": "posint",
     },
-    "output": {"fields": ("bool", True), "fronts": ("bool", True)},
-    "fronts": {"smoothing": ("nonneg", 1.0), "edge_fraction": ("fraction", 0.5)},
+    "output": {"fields": "bool", "fronts": "bool", "fields_dtype": ("choice", FIELD_DTYPES),
+               "fields_compression": "bool"},
+    "fronts": {"smoothing": "nonneg", "edge_fraction": "fraction"},
     "ca": {
-        "cell": ("pos", 0.4),
-        "dt": ("pos_or_none", None),
-        "k_s": ("nonneg", 10.0),
-        "k_d": ("nonneg", 1.0),
-        "alpha": ("fraction", 0.3),
-        "delta": ("fraction", 0.3),
-        "friction": ("fraction", 0.0),
-        "neighbourhood": ("choice", NEIGHBOURHOODS, "von_neumann"),
-        "seed": ("int", 0),
+        "cell": "pos",
+        "dt": "pos_or_none",
+        "k_s": "nonneg",
+        "k_d": "nonneg",
+        "alpha": "fraction",
+        "delta": "fraction",
+        "friction": "fraction",
+        "neighbourhood": ("choice", NEIGHBOURHOODS),
+        "seed": "int",
     },
 }
 _REQUIRED_SECTIONS = ("domain", "run")
 
+#: the dataclass of each section
+_CLASSES = {
+    "domain": Domain,
+    "crowd": Crowd,
+    "desired": Desired,
+    "run": RunParams,
+    "output": OutputParams,
+    "fronts": FrontParams,
+    "ca": CAParams,
+}
 
-def _spec(entry):
-    """(kind, choices, default) of a schema entry."""
-    if entry[0] in ("choice", "choice_or_none"):
-        return entry[0], entry[1], entry[2]
-    return entry[0], None, entry[1]
+
+def _defaults(cls):
+    """Default of every field of a section's dataclass (:data:`_REQUIRED` where it has none)."""
+    return {f.name: _REQUIRED if f.default is dataclasses.MISSING else f.default for f in dataclasses.fields(cls)}
+
+
+#: section -> key -> default, read from the dataclasses
+_DEFAULTS = {name: _defaults(cls) for name, cls in _CLASSES.items()}
+
+
+def _spec(section, key):
+    """(kind, choices, default) of a key of a section."""
+    entry = _SECTIONS[section][key]
+    kind, choices = (entry, None) if isinstance(entry, str) else entry
+    return kind, choices, _DEFAULTS[section][key]
 
 
 def _closest(name, options):
@@ -583,8 +615,8 @@ class _Parser:
             if key not in schema:
                 self.fail(f"{name}.{key}", "unknown key" + _closest(key, schema))
         values = {}
-        for key, entry in schema.items():
-            kind, choices, default = _spec(entry)
+        for key in schema:
+            kind, choices, default = _spec(name, key)
             full = f"{name}.{key}"
             if key not in table:
                 if default is _REQUIRED:
@@ -594,10 +626,8 @@ class _Parser:
             if kind.startswith("shapes"):
                 extra = kind.partition(":")[2] or None
                 values[key] = self.shapes(table[key], full, extra, bounds)
-                if extra == "name":  # floor: (shape, name) pairs into shapes and names
-                    names = tuple(n for _, n in values[key])
-                    values[key] = tuple(sh for sh, _ in values[key])
-                    values["floor_names"] = names if any(n is not None for n in names) else ()
+                if extra == "name":  # floor: a named room is a Named shape
+                    values[key] = tuple(sh if n is None else Named(sh, n) for sh, n in values[key])
             elif kind == "layers":
                 values[key] = self.layers(table[key], full)
             else:
@@ -615,17 +645,6 @@ def _describe(value):
     if isinstance(value, dict):
         return "a table"
     return f"{type(value).__name__} {value!r}"
-
-
-_CLASSES = {
-    "domain": Domain,
-    "crowd": Crowd,
-    "desired": Desired,
-    "run": RunParams,
-    "output": OutputParams,
-    "fronts": FrontParams,
-    "ca": CAParams,
-}
 
 
 def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:
@@ -664,16 +683,16 @@ def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:
 
 
 def _with_plan(domain, source):
-    """The domain with its plan file (resolved against the scene's folder) read into ``plan_shapes``."""
+    """The domain with its plan file (resolved against the scene's folder) read into :class:`PlanShapes`."""
     from .plans import read_plan
 
     path = domain.plan
     src = Path(source)
     if not path.is_absolute() and src.suffix:
         path = src.parent / path
-    shapes = read_plan(path, layers=dict(domain.layers), units=domain.plan_units, bounds=domain.bounds,
-                       source=source)
-    return dataclasses.replace(domain, plan=path, plan_shapes=shapes)
+    plan = read_plan(path, layers=dict(domain.layers), units=domain.plan_units, bounds=domain.bounds,
+                     source=source)
+    return dataclasses.replace(domain, plan=plan)
 
 
 # ----------------------------------------------------------------------------
@@ -702,8 +721,6 @@ def apply_overrides(data: dict, overrides, *, source: str = "<dict>") -> dict:
     ...
     crowdfv.scene.SceneError: <dict>: run.cfll: --set on a key that does not exist (did you mean 'cfl'?)
     """
-    import copy
-
     out = copy.deepcopy(data)
     for item in overrides:
         key, eq, text = item.partition("=")

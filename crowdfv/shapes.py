@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-__all__ = ["Rect", "Disk", "Polygon", "Point", "Region", "Shape", "polygon_self_intersects", "invalid_reason"]
+__all__ = ["Rect", "Disk", "Polygon", "Point", "Region", "Named", "Shape", "polygon_self_intersects", "invalid_reason"]
 
 
 def _intersects_xy(geom, x, y):
@@ -218,7 +218,42 @@ class Region:
         return {key: shapely.to_wkt(self.geom, rounding_precision=-1)}
 
 
-Shape = Rect | Disk | Polygon | Point | Region
+@dataclass(frozen=True)
+class Named:
+    """A shape with a name (a named room): everything of the shape, and ``name``.
+
+    >>> room = Named(Rect(0.0, 0.0, 2.0, 1.0), "hall")
+    >>> room.area, room.to_toml()
+    (2.0, {'rect': [0.0, 0.0, 2.0, 1.0], 'name': 'hall'})
+    """
+
+    shape: object
+    name: str
+
+    @property
+    def kind(self):
+        return self.shape.kind
+
+    @property
+    def geometry(self):
+        return self.shape.geometry
+
+    def contains(self, x, y):
+        return self.shape.contains(x, y)
+
+    @property
+    def bbox(self):
+        return self.shape.bbox
+
+    @property
+    def area(self):
+        return self.shape.area
+
+    def to_toml(self):
+        return {**self.shape.to_toml(), "name": self.name}
+
+
+Shape = Rect | Disk | Polygon | Point | Region | Named
 
 
 def polygon_self_intersects(vertices) -> bool:

@@ -69,7 +69,8 @@ def test_the_split_of_the_outflow_adds_up_to_the_total(capacity):
 
 def test_scenes_without_names_keep_their_columns_and_summary(tmp_path):
     s = two_rooms()
-    plain = s.replace(domain__exit=tuple(type(e)(e.shape, e.capacity) for e in s.domain.exit), domain__floor_names=())
+    plain = s.replace(domain__exit=tuple(type(e)(e.shape, e.capacity) for e in s.domain.exit),
+                      domain__floor=tuple(f.shape for f in s.domain.floor))
     res = simulate(plain, out_dir=tmp_path)
     assert (tmp_path / "timeseries.csv").read_text().splitlines()[0] == ",".join(TIMESERIES_COLUMNS)
     assert "exits" not in res.summary and "rooms" not in res.summary

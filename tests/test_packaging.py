@@ -54,7 +54,8 @@ def test_compiled_kernels_are_cached_outside_the_package(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env.update(CROWDFV_CACHE_DIR=str(cache), OPENBLAS_NUM_THREADS="1")
     code = ("import numpy as np\n"
-            "from crowdfv import _transport_kernels as tk, _kernels as k\n"
+            "from crowdfv.transport import _kernels as tk\n"
+            "from crowdfv.congestion import _kernels as k\n"
             "rho = np.ones((3, 4)); out = np.empty_like(rho)\n"
             "tk.upwind_step(rho, np.zeros((3, 5)), np.zeros((4, 4)), 0.1, 1.0, out)\n"
             "k.gather_sorted(np.array([1, 3]), np.array([1.0, 2.0]), np.array([3]))\n")
@@ -74,7 +75,7 @@ def test_an_unwritable_cache_folder_compiles_in_memory(tmp_path):
     blocker.write_text("not a folder")
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env.update(CROWDFV_CACHE_DIR=str(blocker / "sub"), OPENBLAS_NUM_THREADS="1")
-    code = ("import numpy as np\nfrom crowdfv import _transport_kernels as tk\n"
+    code = ("import numpy as np\nfrom crowdfv.transport import _kernels as tk\n"
             "rho = np.ones((3, 4)); out = np.empty_like(rho)\n"
             "tk.upwind_step(rho, np.zeros((3, 5)), np.zeros((4, 4)), 0.1, 1.0, out); print(out.sum())\n")
     start = time.time() - 1.0
@@ -120,3 +121,45 @@ def test_the_readme_commands_in_order_in_one_fresh_venv(tmp_path):
     sh(venv / "bin" / "crowdfv", *scene, "--out", tmp_path / "b", cwd=elsewhere)
     sh(venv / "bin" / "crowdfv", "validate", "kretz", "--quick", "--out", tmp_path / "k", cwd=elsewhere)
     sh(py, ROOT / "examples" / "own_the_loop.py", "--cell", "0.5", "--t-end", "2", cwd=elsewhere)
+
+
+def test_the_first_compilation_of_a_kernel_is_announced_once():
+    import numba
+
+    from crowdfv._jit import announce_compilation
+
+    def ours(x):
+        return x + 1
+
+    def theirs(x):
+        return x + 2
+
+    ours.__module__ = "crowdfv.somewhere"
+    said = []
+    with announce_compilation(said.append):
+        numba.njit(theirs)(1)           # not one of ours: nothing said
+        assert said == []
+        a, b = numba.njit(ours), numba.njit(lambda x: x)
+        a(1)
+        a(1.5)                          # a second specialisation compiles too: still one message
+        b(1)
+    assert len(said) == 1 and "compiling crowdfv's kernels" in said[0] and "cached in" in said[0]
+    numba.njit(ours)(2)                 # outside the block: nothing
+    assert len(said) == 1
+
+
+@pytest.mark.slow
+def test_warm_fills_the_cache_and_a_warm_run_compiles_nothing(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env.update(CROWDFV_CACHE_DIR=str(tmp_path), OPENBLAS_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-m", "crowdfv", "cache", "--warm"], capture_output=True, text=True, env=env,
+                       timeout=900)
+    assert r.returncode == 0 and "compiled and cached" in r.stdout, r.stderr
+    names = {p.name.split("-")[0] for p in tmp_path.rglob("*.nbi")}
+    assert {"_multigrid_kernels.pcg", "_kernels.principal_csr", "_kernels.hancock_mc"} <= names
+    code = ("import crowdfv.commands.cache as c, numba.core.event as e\n"
+            "rec = e.RecordingListener()\n"
+            "with e.install_listener('numba:compile', rec):\n    c.warm()\n"
+            "print(len(rec.buffer))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=900)
+    assert r.returncode == 0 and r.stdout.strip() == "0", r.stderr

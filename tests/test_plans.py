@@ -107,7 +107,7 @@ def test_a_geojson_plan_closes_its_floor_and_counts_what_it_ignores(tmp_path):
     path = plan_scene(tmp_path, two_rooms())
     with pytest.warns(UserWarning, match=r"floor.geojson: layer 'furniture': 2 entities ignored \(2 Point\)"):
         s = load_scene(path)
-    assert s.domain.plan == tmp_path / "floor.geojson"
+    assert s.domain.plan.path == tmp_path / "floor.geojson"
     assert [e.name for e in s.domain.all_exit] == ["east door"]
     g = build_grid(s)
     labels, n = cell_components(g.floor | g.exit)

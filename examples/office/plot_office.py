@@ -3,7 +3,7 @@
     python examples/office/plot_office.py RESULTS_DIR [--out FIGURE.png] [--times 5 12 20]
 
 RESULTS_DIR is the ``--out`` folder of ``crowdfv run examples/office/office.toml`` (it reads
-fields.npz, timeseries.csv and summary.json).
+fields.nc, timeseries.csv and summary.json).
 """
 
 import argparse
@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from crowdfv.output import read_timeseries  # noqa: E402
+from crowdfv.output import read_fields, read_timeseries  # noqa: E402
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("results", type=Path)
@@ -24,7 +24,7 @@ parser.add_argument("--out", type=Path, default=None, help="figure file (default
 parser.add_argument("--times", type=float, nargs="+", default=[5.0, 12.0, 20.0])
 args = parser.parse_args()
 
-f = np.load(args.results / "fields.npz")
+f = read_fields(args.results / "fields.nc")
 ts = read_timeseries(args.results / "timeseries.csv")
 summary = json.loads((args.results / "summary.json").read_text())
 h = float(f["h"])
