@@ -33,7 +33,8 @@ required when the drawing is unitless); GeoJSON is in metres unless
 on layer ``0`` inside a block taking the INSERT's layer. Every entity that is
 not used is counted, in one ``UserWarning`` line per layer (except on the
 layers mapped to ``ignore``). Every problem is
-a one-line :class:`~crowdfv.scene.SceneError` on ``domain.plan``.
+a one-line :class:`PlanError`, which the scene loader reports as a
+:class:`~crowdfv.scene.SceneError` on ``domain.plan`` (or the key named).
 
 Examples
 --------
@@ -45,8 +46,8 @@ Examples
 ...     {"type": "Feature", "geometry": door, "properties": {"layer": "exit", "name": "door"}}]}
 >>> path = pathlib.Path(tempfile.mkdtemp()) / "floor.geojson"
 >>> _ = path.write_text(json.dumps(fc))
->>> plan = read_plan(path, layers={}, units=None, bounds=(0, 0, 4.2, 3), source="<doc>")
->>> [f.name for f in plan.floor], [e.name for e in plan.exit], plan.floor[0].area
+>>> plan = read_plan(path, layers={}, units=None, bounds=(0, 0, 4.2, 3))
+>>> [n for _, n in plan.floor], [n for _, _, n in plan.exit], plan.floor[0][0].area
 (['hall'], ['door'], 12.0)
 """
 
@@ -58,16 +59,22 @@ import json
 import math
 import warnings
 from collections import Counter, defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 
 import shapely
 import shapely.affinity
 import shapely.geometry
 
-from .scene import PLAN_ROLES, PLAN_UNITS, ExitSpec, PlanShapes, SceneError
-from .shapes import Named, Region, invalid_reason
+from .shapes import invalid_reason
 
-__all__ = ["read_plan", "MIN_ROOM_WIDTH", "plan_geometry"]
+__all__ = ["read_plan", "PlanGeometry", "PlanError", "PLAN_ROLES", "PLAN_UNITS", "MIN_ROOM_WIDTH"]
+
+#: roles of a plan's layers (``[domain.layers]``); obstacles are solid like walls; ``ignore``: layers
+#: left out on purpose (annotation, furniture that people walk around in reality), without a warning
+PLAN_ROLES = ("wall", "exit", "floor", "obstacle", "ignore")
+#: ``[domain] plan_units``: metres per drawing unit
+PLAN_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254, "ft": 0.3048}
 
 #: faces the walls close that are narrower than this (m) are the insides of walls, not floor
 MIN_ROOM_WIDTH = 0.3
@@ -81,6 +88,26 @@ _INSUNITS_NAMES = {1: "in", 2: "ft", 4: "mm", 5: "cm", 6: "m"}
 _CURVES = ("LINE", "LWPOLYLINE", "POLYLINE", "ARC", "CIRCLE", "ELLIPSE", "SPLINE")
 
 
+class PlanError(ValueError):
+    """A bad plan: ``key`` (``domain.plan``, ``domain.layers.wall``, ...) and a one-line ``message``
+    (the scene loader turns it into a :class:`~crowdfv.scene.SceneError`)."""
+
+    def __init__(self, key, message):
+        self.key, self.message = key, message
+        super().__init__(f"{key}: {message}")
+
+
+@dataclass(frozen=True)
+class PlanGeometry:
+    """A plan as shapely geometry in metres: ``floor`` and ``exit`` as ``(geometry, name)`` and
+    ``(geometry, capacity, name)`` (None where not given), ``wall`` walls and obstacles."""
+
+    path: Path
+    floor: tuple = ()
+    wall: tuple = ()
+    exit: tuple = ()
+
+
 class _Item:
     """One entity of a plan: its layer, geometry (drawing units), kind and properties."""
 
@@ -90,21 +117,21 @@ class _Item:
         self.layer, self.geom, self.kind, self.props = layer, geom, kind, props or {}
 
 
-def read_plan(path, *, layers, units, bounds, source, key="domain.plan") -> PlanShapes:
-    """Read a DXF or GeoJSON plan into :class:`~crowdfv.scene.PlanShapes` (metres).
+def read_plan(path, *, layers, units, bounds, key="domain.plan") -> PlanGeometry:
+    """Read a DXF or GeoJSON plan into :class:`PlanGeometry` (metres); a bad plan raises :class:`PlanError`.
 
-    ``layers`` maps roles (``wall``, ``exit``, ``floor``, ``obstacle``) to
-    layer names or globs; ``units`` a key of :data:`~crowdfv.scene.PLAN_UNITS`
-    or None; ``bounds`` the scene's box (the plan must roughly fit it).
+    ``layers`` maps roles (:data:`PLAN_ROLES`) to layer names or globs;
+    ``units`` a key of :data:`PLAN_UNITS` or None; ``bounds`` the scene's box
+    (the plan must roughly fit it).
     """
     path = Path(path)
     name = path.name
 
     def fail(msg, k=key):
-        raise SceneError(source, k, f"{name}: {msg}")
+        raise PlanError(k, f"{name}: {msg}")
 
     if not path.exists():
-        raise SceneError(source, key, f"no such file: {path}")
+        raise PlanError(key, f"no such file: {path}")
     suffix = path.suffix.lower()
     if suffix in (".geojson", ".json"):
         items, ignored, scale = _read_geojson(path, units, fail)
@@ -193,22 +220,21 @@ def _assemble(items, ignored, role_of, *, scale, bounds, fail, name, path):
                     break
         return None if n is None else str(n)
 
-    walls = [Region(g) for role in ("wall", "obstacle") for g, _ in by_role[role]]
+    walls = [g for role in ("wall", "obstacle") for g, _ in by_role[role]]
     exits = []
     for g, it in by_role["exit"]:
         cap = it.props.get("capacity")
         if cap is not None and (isinstance(cap, bool) or not isinstance(cap, (int, float)) or not cap > 0):
             fail(f"exit on layer {it.layer!r}: capacity must be a number > 0, got {cap!r}")
-        exits.append(ExitSpec(Region(g), None if cap is None else float(cap), named("exit", g, it)))
-    floor = [(Region(g), named("floor", g, it)) for g, it in by_role["floor"]]
+        exits.append((g, None if cap is None else float(cap), named("exit", g, it)))
+    floor = [(g, named("floor", g, it)) for g, it in by_role["floor"]]
     if not floor:
-        faces = _closed_faces([w.geom for w in walls], [e.shape.geom for e in exits])
+        faces = _closed_faces(walls, [e[0] for e in exits])
         if faces.is_empty:
             fail("the walls close no floor (no room is closed by walls and exits: a gap in the outer walls, "
                  "or an exit not drawn over its door?); or map a floor layer in [domain.layers]")
-        floor = [(Region(f), None) for f in shapely.get_parts(faces)]
-    return PlanShapes(path=path, floor=tuple(f if n is None else Named(f, n) for f, n in floor),
-                      wall=tuple(walls), exit=tuple(exits))
+        floor = [(f, None) for f in shapely.get_parts(faces)]
+    return PlanGeometry(path=path, floor=tuple(floor), wall=tuple(walls), exit=tuple(exits))
 
 
 def _closed_faces(walls, exits):
@@ -229,13 +255,6 @@ def _closed_faces(walls, exits):
     if not keep:
         return shapely.Polygon()
     return shapely.union_all(keep).difference(solid) if not solid.is_empty else shapely.union_all(keep)
-
-
-def plan_geometry(plan: PlanShapes):
-    """The plan as shapely geometry by role: ``{"wall": ..., "exit": ..., "floor": ...}`` (tests, pictures)."""
-    return {"wall": shapely.union_all([w.geometry for w in plan.wall]),
-            "exit": shapely.union_all([e.shape.geometry for e in plan.exit]),
-            "floor": shapely.union_all([f.geometry for f in plan.floor])}
 
 
 # ----------------------------------------------------------------------------

@@ -35,6 +35,7 @@ from typing import Any
 
 import shapely
 
+from .plans import PLAN_ROLES, PLAN_UNITS, PlanError, read_plan
 from .shapes import Disk, Named, Point, Polygon, Rect, Region, Shape, invalid_reason, polygon_self_intersects
 
 __all__ = [
@@ -111,11 +112,6 @@ class ExitSpec:
     name: str | None = None
 
 
-#: roles of a plan's layers (``[domain.layers]``); obstacles are solid like walls; ``ignore``: layers
-#: left out on purpose (annotation, furniture that people walk around in reality), without a warning
-PLAN_ROLES = ("wall", "exit", "floor", "obstacle", "ignore")
-#: ``[domain] plan_units``: metres per drawing unit
-PLAN_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254, "ft": 0.3048}
 
 
 @dataclass(frozen=True)
@@ -684,14 +680,18 @@ def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:
 
 def _with_plan(domain, source):
     """The domain with its plan file (resolved against the scene's folder) read into :class:`PlanShapes`."""
-    from .plans import read_plan
-
     path = domain.plan
     src = Path(source)
     if not path.is_absolute() and src.suffix:
         path = src.parent / path
-    plan = read_plan(path, layers=dict(domain.layers), units=domain.plan_units, bounds=domain.bounds,
-                     source=source)
+    try:
+        g = read_plan(path, layers=dict(domain.layers), units=domain.plan_units, bounds=domain.bounds)
+    except PlanError as err:
+        raise SceneError(source, err.key, err.message) from None
+    plan = PlanShapes(path=g.path,
+                      floor=tuple(Region(f) if n is None else Named(Region(f), n) for f, n in g.floor),
+                      wall=tuple(Region(w) for w in g.wall),
+                      exit=tuple(ExitSpec(Region(e), cap, n) for e, cap, n in g.exit))
     return dataclasses.replace(domain, plan=plan)
 
 
