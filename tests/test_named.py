@@ -80,3 +80,40 @@ def test_a_name_with_a_comma_is_refused():
     with pytest.raises(SceneError, match=r"domain.exit\[0\].name: 'a, b': a name is a column of timeseries.csv"):
         parse_scene({"domain": {"bounds": [0, 0, 1, 1], "cell": 0.1, "exit": [{"rect": [0, 0, 1, 0.2], "name": "a, b"}]},
                      "run": {"t_end": 1}})
+
+
+def test_a_resumed_run_continues_the_named_columns_exactly(tmp_path):
+    """Resumed from a mid-run state passed through the data checkpoint's serialiser: the same named columns."""
+    from crowdfv.checkpoint import flatten, unflatten
+    from crowdfv.output import standard_handlers
+    from crowdfv.simulation import Simulation
+
+    s = two_rooms().replace(run__t_end=4.0)
+
+    class Keep:
+        def __init__(self):
+            self.payloads = []
+
+        def due(self):
+            return True
+
+        def save(self, sim, rows, handlers, *, wall_seconds):
+            state = unflatten(*flatten(sim.state()))  # as a checkpoint file holds it
+            self.payloads.append({"sim": state, "rows": [dict(r) for r in rows],
+                                  "handlers": [h.state() if hasattr(h, "state") else None for h in handlers],
+                                  "wall_seconds": wall_seconds})
+
+        def done(self):
+            pass
+
+    keep = Keep()
+    ref = Simulation(s).run(standard_handlers(tmp_path / "ref", s), checkpoint=keep)
+    k = len(keep.payloads) // 2
+    out = tmp_path / "resumed"
+    out.mkdir()
+    (out / "timeseries.csv").write_bytes((tmp_path / "ref" / "timeseries.csv").read_bytes())
+    res = Simulation(s).run(standard_handlers(out, s), resume=keep.payloads[k])
+    for col in ("evacuated_north", "evacuated_south", "inside_west", "inside_east"):
+        np.testing.assert_array_equal(res.timeseries[col], ref.timeseries[col], err_msg=col)
+    assert (out / "timeseries.csv").read_bytes() == (tmp_path / "ref" / "timeseries.csv").read_bytes()
+    assert res.summary["rooms"] == ref.summary["rooms"] and res.summary["exits"] == ref.summary["exits"]
