@@ -226,7 +226,7 @@ class Controller:
                               else "t_end")
         for h in handlers:
             h.finish(sim, summary)
-        ts = {k: np.array([r[k] for r in rows]) for k in TIMESERIES_COLUMNS}
+        ts = {k: np.array([r[k] for r in rows]) for k in TIMESERIES_COLUMNS + tuple(getattr(sim, "extra_columns", ()))}
         result = Result(timeseries=ts, summary=summary, simulation=sim)
         if interrupted:
             raise Interrupted(result)

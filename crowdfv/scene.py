@@ -33,7 +33,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .shapes import Disk, Point, Polygon, Rect, Shape, polygon_self_intersects
+import shapely
+
+from .plans import PLAN_ROLES, PLAN_UNITS, PlanError, read_plan
+from .shapes import Disk, Named, Point, Polygon, Rect, Region, Shape, invalid_reason, polygon_self_intersects
 from .wasserstein import MAX_CELLS
 
 __all__ = [
@@ -113,6 +116,23 @@ class ExitSpec:
 
     shape: Shape
     capacity: float | None = None
+    #: a name (``"stair A"``): the exit gets its own ``evacuated_<name>`` column and share
+    name: str | None = None
+
+
+
+
+@dataclass(frozen=True)
+class PlanShapes:
+    """A floor plan file (``[domain] plan``) as read: its path and the shapes it adds (see :mod:`crowdfv.plans`).
+
+    Floor shapes with a name are :class:`~crowdfv.shapes.Named`.
+    """
+
+    path: Path
+    floor: tuple[Shape, ...] = ()
+    wall: tuple[Shape, ...] = ()
+    exit: tuple[ExitSpec, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -123,6 +143,37 @@ class Domain:
     wall: tuple[Shape, ...] = ()
     exit: tuple[ExitSpec, ...] = ()
     map: Path | None = None
+    #: a DXF or GeoJSON floor plan whose shapes join floor, wall and exit (a path, read by
+    #: :func:`parse_scene` into :class:`PlanShapes`)
+    plan: PlanShapes | Path | None = None
+    #: ``(role, (layer glob, ...))`` pairs: which layers of the plan are walls, exits, floor, obstacles
+    layers: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    #: drawing units of the plan (overrides a DXF's ``$INSUNITS``; GeoJSON defaults to metres)
+    plan_units: str | None = None
+
+    @property
+    def _plan(self):
+        return self.plan if isinstance(self.plan, PlanShapes) else None
+
+    @property
+    def all_floor(self):
+        """Floor shapes of the scene and of the plan."""
+        return self.floor + (self._plan.floor if self._plan else ())
+
+    @property
+    def all_wall(self):
+        """Walls and obstacles of the scene and of the plan."""
+        return self.wall + (self._plan.wall if self._plan else ())
+
+    @property
+    def all_exit(self):
+        """Exits of the scene and of the plan."""
+        return self.exit + (self._plan.exit if self._plan else ())
+
+    @property
+    def rooms(self):
+        """``(name, shape)`` of every named floor shape, of the scene and of the plan."""
+        return tuple((f.name, f) for f in self.all_floor if isinstance(f, Named))
 
 
 @dataclass(frozen=True)
@@ -251,8 +302,14 @@ class Scene:
 
 
 def _to_plain(obj):
-    if isinstance(obj, (Rect, Disk, Polygon, Point)):
+    if isinstance(obj, (Rect, Disk, Polygon, Point, Region, Named)):
         return obj.to_toml()
+    if isinstance(obj, PlanShapes):
+        return str(obj.path)
+    if isinstance(obj, Domain):
+        d = {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        d["layers"] = {role: list(globs) for role, globs in obj.layers}
+        return d
     if isinstance(obj, (ExitSpec, Group)):
         d = {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)
              if f.name != "shape" and getattr(obj, f.name) is not None}
@@ -270,7 +327,9 @@ def _to_plain(obj):
 # Schema: every section, its keys, and their kinds.
 # ----------------------------------------------------------------------------
 _REQUIRED = object()
-_SHAPE_KEYS = ("rect", "disk", "polygon", "point")
+_SHAPE_KEYS = ("rect", "disk", "polygon", "polygon_wkt", "line_wkt", "point")
+#: shape keys of areas (every shape list takes them)
+_AREA_KEYS = ("rect", "disk", "polygon", "polygon_wkt")
 
 # kind names: "float", "pos", "nonneg", "int", "bool", "str", "bounds", "path", "shapes:<extra>", "choice:<a|b>";
 # a key's default is the default of its field in the section's dataclass (:data:`_CLASSES`)
@@ -278,10 +337,13 @@ _SECTIONS: dict[str, dict[str, str | tuple[str, tuple]]] = {
     "domain": {
         "bounds": "bounds",
         "cell": "pos",
-        "floor": "shapes",
-        "wall": "shapes",
+        "floor": "shapes:name",
+        "wall": "shapes:line",
         "exit": "shapes:capacity",
         "map": "path",
+        "plan": "path",
+        "layers": "layers",
+        "plan_units": ("choice_or_none", tuple(PLAN_UNITS)),
     },
     "crowd": {
         "max_density": "pos",
@@ -427,12 +489,12 @@ class _Parser:
             self.fail(key, f"expected a point [x, y], got {_describe(value)}")
         return tuple(self.number(v, f"{key}[{i}]") for i, v in enumerate(value))
 
-    def shape(self, table, key, *, allow_point):
+    def shape(self, table, key, *, allow_point, allow_line=False):
         kinds = [k for k in _SHAPE_KEYS if k in table]
         if len(kinds) != 1:
-            allowed = _SHAPE_KEYS if allow_point else _SHAPE_KEYS[:3]
+            allowed = _AREA_KEYS + (("point",) if allow_point else ()) + (("line_wkt",) if allow_line else ())
             if not kinds:
-                unknown = [k for k in table if k not in ("density", "name")]
+                unknown = [k for k in table if k not in ("density", "name", "capacity")]
                 hint = f"; unknown shape {unknown[0]!r}{_closest(unknown[0], allowed)}" if unknown else ""
                 self.fail(key, f"needs exactly one shape key of {', '.join(allowed)}{hint}")
             self.fail(key, f"has several shape keys ({', '.join(kinds)}); give one per entry")
@@ -443,6 +505,8 @@ class _Parser:
             if not allow_point:
                 self.fail(k, "a point has no area; points are allowed only as desired.targets")
             return Point(*self.point(v, k))
+        if kind in ("polygon_wkt", "line_wkt"):
+            return self.wkt(v, k, line=(kind == "line_wkt"), allow_line=allow_line)
         if kind == "rect":
             if not isinstance(v, list) or len(v) != 4:
                 self.fail(k, f"expected [x0, y0, x1, y1], got {_describe(v)}")
@@ -462,11 +526,54 @@ class _Parser:
             self.fail(k, f"a polygon needs at least 3 points [[x, y], ...], got {_describe(v)}")
         pts = tuple(self.point(p, f"{k}[{i}]") for i, p in enumerate(v))
         if polygon_self_intersects(pts):
-            self.fail(k, "the polygon intersects itself")
+            self.fail(k, invalid_reason(shapely.Polygon(pts)) or "the polygon intersects itself")
         poly = Polygon(pts)
         if poly.area <= 0:
             self.fail(k, "the polygon has zero area")
         return poly
+
+    def wkt(self, text, key, *, line, allow_line):
+        """A :class:`Region` from a WKT string: (multi)polygons, or for walls (multi)lines."""
+        if line and not allow_line:
+            self.fail(key, "a line has no area; lines (walls of zero thickness) are allowed only as domain.wall")
+        if not isinstance(text, str):
+            self.fail(key, f"expected a WKT string, got {_describe(text)}")
+        try:
+            geom = shapely.from_wkt(text)
+        except shapely.errors.ShapelyError as err:
+            self.fail(key, f"not a WKT geometry ({str(err).splitlines()[0]})")
+        want = ("LineString", "MultiLineString") if line else ("Polygon", "MultiPolygon")
+        if geom is None or geom.geom_type not in want:
+            self.fail(key, f"expected {' or '.join(w.upper() for w in want)}, got "
+                      f"{'nothing' if geom is None else geom.geom_type.upper()}")
+        if geom.is_empty:
+            self.fail(key, "the geometry is empty")
+        if not line:
+            why = invalid_reason(geom)
+            if why:
+                self.fail(key, why)
+            if geom.area <= 0:
+                self.fail(key, "the polygon has zero area")
+        elif geom.length <= 0:
+            self.fail(key, "the line has zero length")
+        return Region(geom)
+
+    def layers(self, value, key):
+        if not isinstance(value, dict):
+            self.fail(key, f"expected a table [domain.layers] of role = [layer names], got {_describe(value)}")
+        out = []
+        for role in value:
+            if role not in PLAN_ROLES:
+                self.fail(f"{key}.{role}", f"unknown role{_closest(role, PLAN_ROLES)} (roles: {', '.join(PLAN_ROLES)})")
+        for role in PLAN_ROLES:
+            if role not in value:
+                continue
+            v = value[role]
+            v = [v] if isinstance(v, str) else v
+            if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+                self.fail(f"{key}.{role}", f"expected a list of layer names (globs such as \"ROOM*\"), got {_describe(value[role])}")
+            out.append((role, tuple(v)))
+        return tuple(out)
 
     def shapes(self, value, key, extra, bounds):
         if isinstance(value, dict):
@@ -478,13 +585,24 @@ class _Parser:
             k = f"{key}[{i}]"
             if not isinstance(table, dict):
                 self.fail(k, f"expected a table with a shape key, got {_describe(table)}")
-            allowed = set(_SHAPE_KEYS) | ({extra} if extra and extra != "point" else set())
+            allowed = set(_SHAPE_KEYS) | ({extra} if extra and extra not in ("point", "line") else set())
+            if extra in ("capacity", "name"):
+                allowed.add("name")
             for name in table:
                 if name not in allowed:
-                    shapes = ", ".join(_SHAPE_KEYS if extra == "point" else _SHAPE_KEYS[:3])
+                    shapes = ", ".join(_AREA_KEYS + (("point",) if extra == "point" else ())
+                                       + (("line_wkt",) if extra == "line" else ()))
                     self.fail(f"{k}.{name}", "unknown key" + (_closest(name, allowed)
                                                              or f" (a shape is one of {shapes})"))
-            shape = self.shape(table, k, allow_point=(extra == "point"))
+            shape = self.shape(table, k, allow_point=(extra == "point"), allow_line=(extra == "line"))
+            name = None
+            if "name" in table:
+                name = table["name"]
+                if not isinstance(name, str) or not name.strip():
+                    self.fail(f"{k}.name", f"expected a non-empty string, got {_describe(name)}")
+                if not name.isprintable() or any(c in name for c in ',"'):
+                    self.fail(f"{k}.name", f"{name!r}: a name is a column of timeseries.csv: no commas, quotes "
+                              "or control characters")
             x0, y0, x1, y1 = shape.bbox
             if bounds is not None and (x1 < bounds[0] or x0 > bounds[2] or y1 < bounds[1] or y0 > bounds[3]):
                 self.fail(k, f"lies entirely outside domain.bounds {list(bounds)}")
@@ -501,7 +619,9 @@ class _Parser:
                     cap = self.number(table["capacity"], f"{k}.capacity")
                     if cap <= 0:
                         self.fail(f"{k}.capacity", f"must be > 0 persons/(m s), got {cap:g}")
-                out.append(ExitSpec(shape, cap))
+                out.append(ExitSpec(shape, cap, name))
+            elif extra == "name":
+                out.append((shape, name))
             else:
                 out.append(shape)
         return tuple(out)
@@ -526,6 +646,10 @@ class _Parser:
             if kind.startswith("shapes"):
                 extra = kind.partition(":")[2] or None
                 values[key] = self.shapes(table[key], full, extra, bounds)
+                if extra == "name":  # floor: a named room is a Named shape
+                    values[key] = tuple(sh if n is None else Named(sh, n) for sh, n in values[key])
+            elif kind == "layers":
+                values[key] = self.layers(table[key], full)
             else:
                 values[key] = self.scalar(kind, choices, table[key], full)
         return values
@@ -559,6 +683,8 @@ def parse_scene(data: dict, *, source: str = "<dict>") -> Scene:
     # shapes are checked against the box once the box is known
     domain = p.section("domain", data["domain"], bounds)
     sections = {"domain": Domain(**domain)}
+    if domain["plan"] is not None:
+        sections["domain"] = _with_plan(sections["domain"], source)
     for name in _SECTIONS:
         if name == "domain":
             continue
@@ -599,6 +725,23 @@ def _check_w2_step(p, run, domain):
         p.fail("run.step", f"{run.step!r} on a {nx} x {ny} grid ({nx * ny:,} cells): the entropic W2 steps take at "
                f"most {MAX_CELLS:,} cells (hundreds of Sinkhorn iterations per step, each two kernel products); "
                f"use domain.cell >= {need * run.refine:.3g} or run.step = 'splitting'")
+
+
+def _with_plan(domain, source):
+    """The domain with its plan file (resolved against the scene's folder) read into :class:`PlanShapes`."""
+    path = domain.plan
+    src = Path(source)
+    if not path.is_absolute() and src.suffix:
+        path = src.parent / path
+    try:
+        g = read_plan(path, layers=dict(domain.layers), units=domain.plan_units, bounds=domain.bounds)
+    except PlanError as err:
+        raise SceneError(source, err.key, err.message) from None
+    plan = PlanShapes(path=g.path,
+                      floor=tuple(Region(f) if n is None else Named(Region(f), n) for f, n in g.floor),
+                      wall=tuple(Region(w) for w in g.wall),
+                      exit=tuple(ExitSpec(Region(e), cap, n) for e, cap, n in g.exit))
+    return dataclasses.replace(domain, plan=plan)
 
 
 # ----------------------------------------------------------------------------

@@ -49,6 +49,7 @@ from .congestion.projection import BOUND_TOL
 from .desired import face_velocity, scene_distance
 from .fronts import PACKED_FRACTION, track_fronts
 from .grid import build_grid, exit_cells, fipy_face_vector, initial_density, open_faces
+from .named import NamedAccounts
 from .output import TIMESERIES_COLUMNS, standard_handlers
 from .run import Interrupted, Result, output_times
 from .run import run as run_loop
@@ -146,6 +147,20 @@ class Simulation:
         if scene.run.step != "splitting":
             self._stepper = WassersteinStepper(self)
             self.setup_seconds = time.perf_counter() - t0
+        self.named = NamedAccounts.build(scene, grid)  # named exits and rooms (None: nothing named)
+        self.exit_evacuated = np.zeros(len(self.named.exit_names) if self.named else 0)
+        self.room_initial = self.named.inside(self.rho, grid.cell_area) if self.named else np.zeros(0)
+        self.room_clearance = [0.0 if m <= self._empty_room else None for m in self.room_initial]
+
+    @property
+    def extra_columns(self):
+        """``timeseries.csv`` columns of the named exits and rooms (after :data:`TIMESERIES_COLUMNS`)."""
+        return self.named.columns if self.named else ()
+
+    @property
+    def _empty_room(self):
+        """A room holding at most this many persons is clear (``run.evacuated_tolerance`` of the crowd)."""
+        return self.scene.run.evacuated_tolerance * self.initial_mass
 
     # ------------------------------------------------------------------
     # state, as numbers and as FiPy variables
@@ -227,6 +242,8 @@ class Simulation:
         projection: cg.Projection | None
         lo: float
         hi: float
+        #: per named exit, the persons who left through it (None when no exit is named)
+        by_exit: np.ndarray | None = None
 
     def _attempt(self, dt):
         """One transport + projection step of size dt: ``(attempt, None)`` or ``(None, what failed)``."""
@@ -234,9 +251,13 @@ class Simulation:
         t0 = time.perf_counter()
         rho = self.transport(self.rho, self.ux, self.uy, dt, g.h, open_x=self.open_x, open_y=self.open_y)
         absorbed = through_faces = through_doors = 0.0  # the exits' outflow of the step, in persons
+        named = self.named if self.named is not None and self.named.exit_names else None
+        by_exit = None  # the same, per named exit (density units until the end)
         if self.has_exits:  # uncapped exits absorb at once; capped ones wait for the projection
             flat = rho.ravel()
             absorbed = float(flat[self._absorb].sum() * g.cell_area)
+            if named is not None:
+                by_exit = named.out_of_cells(self._absorb, flat[self._absorb])
             flat[self._absorb] = 0.0
         self.counters["transport_seconds"] += time.perf_counter() - t0
         projection = None
@@ -252,10 +273,14 @@ class Simulation:
             rho.ravel()[self.operator.cells[z.rows]] += projection.delta
             if self.has_exits:  # through the Dirichlet exit faces
                 through_faces = float(np.dot(self.operator.exit_faces[z.rows], z.values) * g.cell_area)
+                if named is not None:
+                    by_exit = by_exit + named.out_of_pressure(self.operator.cells[z.rows], z.values)
             self.counters["projection_seconds"] += time.perf_counter() - t0
         if self._capped.size:  # what the doors let through this step
             flat = rho.ravel()
             through_doors = float(flat[self._capped].sum() * g.cell_area)
+            if named is not None:
+                by_exit = by_exit + named.out_of_cells(self._capped, flat[self._capped])
             flat[self._capped] = 0.0
         out = absorbed + through_faces + through_doors
         lo = float(rho.min(initial=0.0))
@@ -266,7 +291,7 @@ class Simulation:
             worst = int(np.argmax(excess))
             j, i = np.unravel_index(worst, rho.shape)
             return None, f"rho = {rho.flat[worst]:.6g} at {self.grid.cell_at(j, i)}"
-        return self._Attempt(rho, out, projection, lo, hi), None
+        return self._Attempt(rho, out, projection, lo, hi, None if by_exit is None else by_exit * g.cell_area), None
 
     def step(self, dt=None) -> StepInfo:
         """Advance by ``min(dt, stable dt)``; halve dt (up to ``run.max_dt_halvings``) if bounds fail."""
@@ -291,6 +316,8 @@ class Simulation:
             halvings += 1
         self.rho = res.rho
         self.evacuated += res.out
+        if res.by_exit is not None:
+            self.exit_evacuated = self.exit_evacuated + res.by_exit
         self.t += dt
         self.steps += 1
         self.counters["dt_halvings"] += halvings
@@ -310,7 +337,17 @@ class Simulation:
         self.max_density_seen = max(self.max_density_seen, res.hi)
         self.min_density_seen = min(self.min_density_seen, res.lo)
         self._track_evacuation(dt)
+        if self.named is not None and self.named.room_names:
+            self._track_rooms()
         return StepInfo(t=self.t, dt=dt, pressure=lcp is not None, lcp=lcp, halvings=halvings, fallback=fallback)
+
+    def _track_rooms(self):
+        """A room's clearance time: when it last became (and stays) clear; None while occupied."""
+        for k, m in enumerate(self.named.inside(self.rho, self.grid.cell_area)):
+            if m > self._empty_room:
+                self.room_clearance[k] = None
+            elif self.room_clearance[k] is None:
+                self.room_clearance[k] = self.t
 
     def _track_evacuation(self, dt):
         if self.initial_mass <= 0 or not self.has_exits:
@@ -355,7 +392,7 @@ class Simulation:
         flow = 0.0
         if prev is not None and self.t > prev["t"]:
             flow = (self.evacuated - prev["evacuated"]) / (self.t - prev["t"])
-        return {
+        row = {
             "t": self.t,
             "inside": inside,
             "evacuated": self.evacuated,
@@ -369,6 +406,12 @@ class Simulation:
             "lcp_iterations": self.counters["lcp_iterations"],
             "kkt_residual": self.max_kkt_residual,
         }
+        if self.named is not None:
+            for name, v in zip(self.named.exit_names, self.exit_evacuated):
+                row[f"evacuated_{name}"] = float(v)
+            for name, v in zip(self.named.room_names, self.named.inside(self.rho, self.grid.cell_area)):
+                row[f"inside_{name}"] = float(v)
+        return row
 
     def fronts(self):
         """Fronts of the current state (packed zone boundary and crowd edge)."""
@@ -407,13 +450,29 @@ class Simulation:
             "evacuation_times": {f"{int(round(lvl * 100))}%": v for lvl, v in self.evacuation_times.items()},
             "components": self.components(),
             "counters": dict(self.counters),
+            **self._named_summary(),
         }
+
+    def _named_summary(self):
+        """``exits``: persons out through each named exit and its share; ``rooms``: each clearance time."""
+        if self.named is None:
+            return {}
+        out = {}
+        if self.named.exit_names:
+            out["exits"] = {n: {"evacuated": float(v), "share": float(v / self.evacuated) if self.evacuated > 0 else None}
+                            for n, v in zip(self.named.exit_names, self.exit_evacuated)}
+        if self.named.room_names:
+            now = self.named.inside(self.rho, self.grid.cell_area)
+            out["rooms"] = {n: {"initial": float(m0), "inside": float(m), "clearance_time": c}
+                            for n, m0, m, c in zip(self.named.room_names, self.room_initial, now, self.room_clearance)}
+        return out
 
     # ------------------------------------------------------------------
     # state, for checkpoints
     # ------------------------------------------------------------------
     _STATE = ("rho", "t", "steps", "evacuated", "initial_mass", "counters", "max_kkt_residual",
-              "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac")
+              "max_density_seen", "min_density_seen", "evacuation_times", "_prev_frac", "exit_evacuated",
+              "room_clearance")
 
     def state(self, *, copy=True) -> dict:
         """Everything that evolves: :meth:`restore` of it continues the run bit for bit.
