@@ -34,7 +34,7 @@ import numpy as np
 from .scene import Scene, SceneError
 
 __all__ = ["Grid", "build_grid", "face_neighbours", "open_faces", "exit_cells", "initial_density", "fipy_face_vector",
-           "MAP_LEGEND", "read_floor_plan"]
+           "MAP_LEGEND", "read_floor_plan", "DoorOpening", "door_openings", "floor_faces"]
 
 #: Colour legend of PNG floor plans (``[domain] map``), as in cromosim:
 #: white floor, black walls, red exits. Other colours are an error.
@@ -235,6 +235,106 @@ def open_faces(floor):
     open_y = np.zeros((ny + 1, nx), dtype=bool)
     open_y[1:-1, :] = floor[:-1, :] & floor[1:, :]
     return open_x, open_y
+
+
+def floor_faces(mask, floor):
+    """Faces between each cell of ``mask`` and the floor: ``(x_faces, y_faces)``, counts per cell.
+
+    ``x_faces`` counts the faces with normal x (floor to the left or right),
+    ``y_faces`` those with normal y (floor below or above); both are 0 off ``mask``.
+
+    >>> fx, fy = floor_faces(np.array([[False, True]]), np.array([[True, False]]))
+    >>> fx.tolist(), fy.tolist()
+    ([[0, 1]], [[0, 0]])
+    """
+    left = np.zeros(mask.shape, dtype=np.int64)
+    below = np.zeros(mask.shape, dtype=np.int64)
+    left[:, 1:] += floor[:, :-1]
+    left[:, :-1] += floor[:, 1:]
+    below[1:, :] += floor[:-1, :]
+    below[:-1, :] += floor[1:, :]
+    return np.where(mask, left, 0), np.where(mask, below, 0)
+
+
+@dataclass(frozen=True, eq=False)
+class DoorOpening:
+    """The opening of one capped exit (a connected component of capped exit cells).
+
+    ``width`` (m) is what a door capacity multiplies: the projection of the
+    component's faces to the floor, the larger of the y-extent of its x-normal
+    floor faces and the x-extent of its y-normal floor faces (rows resp. columns
+    that have such a face, times ``h``). It does not depend on how deep the exit
+    strip is drawn, and the 0.5 m sides of a strip that sticks into the room do
+    not count. ``cells`` are the flat indices of the component's cells that touch
+    the floor and ``faces`` their floor faces; the component's budget
+    ``capacity * width * dt`` is shared among them in proportion to ``faces``.
+    """
+
+    cells: np.ndarray
+    faces: np.ndarray
+    width: float
+    #: how ``width`` was measured: ``"x-normal faces"`` (their y-extent) or ``"y-normal faces"`` (their x-extent)
+    measured: str
+    #: the y-extent of the x-normal floor faces and the x-extent of the y-normal ones (m)
+    extents: tuple
+    #: all faces to the floor times ``h`` (m), what the width would be if every face counted
+    face_length: float
+    #: the component's cell centres' bounding box ``(x0, y0, x1, y1)`` (m), to tell the doors apart
+    box: tuple
+
+    def share(self):
+        """Width per cell (m) of :attr:`cells`: ``width`` shared in proportion to the floor faces."""
+        return self.width * self.faces / self.faces.sum()
+
+    def to_dict(self):
+        """A JSON-ready record: the width, how it was measured, the cell count and the box."""
+        return {"width_m": self.width, "measured": f"projection: {'y' if self.measured[0] == 'x' else 'x'}-extent "
+                f"of its {self.measured} to the floor",
+                "x_normal_faces_y_extent_m": self.extents[0], "y_normal_faces_x_extent_m": self.extents[1],
+                "all_floor_faces_m": self.face_length, "cells": int(self.cells.size),
+                "box": [round(float(v), 12) for v in self.box]}
+
+
+def door_openings(grid) -> tuple:
+    """The :class:`DoorOpening` of each capped exit of ``grid`` (components 4-connected, in label order).
+
+    >>> import dataclasses
+    >>> floor = np.zeros((5, 4), bool); floor[:, :2] = True; floor[[0, 4], 2:] = True
+    >>> exit = np.zeros((5, 4), bool); exit[1:4, 2:] = True    # a 1.5 m door, its strip 1 m deep into the room
+    >>> g = Grid.from_masks(floor, exit, h=0.5)
+    >>> g = dataclasses.replace(g, capacity=np.where(exit, 1.5, np.nan))
+    >>> (d,) = door_openings(g)
+    >>> d.width, d.measured, d.extents, d.face_length
+    (1.5, 'x-normal faces', (1.5, 1.0), 3.5)
+    >>> d.faces.tolist(), round(float(d.share().sum()), 12)
+    ([2.0, 1.0, 1.0, 2.0, 1.0], 1.5)
+    """
+    from scipy import ndimage  # deferred: only scenes with door capacities need it
+
+    capped = grid.capped
+    if not capped.any():
+        return ()
+    fx, fy = floor_faces(capped, grid.floor)
+    labels, n = ndimage.label(capped, structure=ndimage.generate_binary_structure(2, 1))
+    h = grid.h
+    out = []
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        comp = labels[sl] == k
+        cx, cy = np.where(comp, fx[sl], 0), np.where(comp, fy[sl], 0)
+        ext_y = float(np.count_nonzero(cx.any(axis=1)) * h)  # rows with an x-normal face
+        ext_x = float(np.count_nonzero(cy.any(axis=0)) * h)  # columns with a y-normal face
+        faces = (cx + cy).ravel()
+        touching = np.flatnonzero(faces > 0)
+        jj, ii = np.divmod(touching, comp.shape[1])
+        flat = np.ravel_multi_index((jj + sl[0].start, ii + sl[1].start), grid.shape)
+        js, is_ = np.nonzero(comp)
+        box = (grid.x0 + (is_.min() + 0.5) * h, grid.y0 + (js.min() + 0.5) * h,
+               grid.x0 + (is_.max() + 0.5) * h, grid.y0 + (js.max() + 0.5) * h)
+        order = np.argsort(flat)
+        out.append(DoorOpening(cells=flat[order], faces=faces[touching][order].astype(float),
+                               width=max(ext_y, ext_x), measured="x-normal faces" if ext_y >= ext_x else "y-normal faces",
+                               extents=(ext_y, ext_x), face_length=float(faces.sum() * h), box=box))
+    return tuple(out)
 
 
 def exit_cells(grid):

@@ -48,7 +48,7 @@ from .checkpoint import CHECKPOINT_NAME, Checkpointer
 from .congestion.projection import BOUND_TOL
 from .desired import face_velocity, scene_distance
 from .fronts import PACKED_FRACTION, track_fronts
-from .grid import build_grid, exit_cells, fipy_face_vector, initial_density, open_faces
+from .grid import build_grid, door_openings, exit_cells, fipy_face_vector, initial_density, open_faces
 from .output import TIMESERIES_COLUMNS, standard_handlers
 from .run import Interrupted, Result, output_times
 from .run import run as run_loop
@@ -394,7 +394,23 @@ class Simulation:
             "evacuation_times": {f"{int(round(lvl * 100))}%": v for lvl, v in self.evacuation_times.items()},
             "components": self.components(),
             "counters": dict(self.counters),
+            "doors": self.doors(),
         }
+
+    def doors(self):
+        """The capped exits as the grid has them: per door its width (m), how it was measured, its flow bound.
+
+        One record per connected component of capped exit cells
+        (:func:`crowdfv.grid.door_openings`), with ``capacity`` (persons/(m s),
+        the tightest of its cells) and ``max_flow`` (persons/s, what the door
+        passes when it works at its capacity).
+        """
+        out = []
+        cap = self.grid.capacity
+        for d in door_openings(self.grid):
+            c = cap.ravel()[d.cells]
+            out.append({**d.to_dict(), "capacity": float(c.min()), "max_flow": float(np.sum(c * d.share()))})
+        return out
 
     # ------------------------------------------------------------------
     # state, for checkpoints

@@ -23,7 +23,7 @@ import scipy.sparse as sp
 from scipy import ndimage
 from scipy.sparse.csgraph import connected_components
 
-from ..grid import Grid, face_neighbours
+from ..grid import Grid, door_openings, face_neighbours
 from . import _kernels, _multigrid_kernels
 from .problem import GridStencil, LCPProblem
 
@@ -45,7 +45,10 @@ class CongestionOperator:
     capacity, :class:`~crowdfv.scene.ExitSpec`). An uncapped exit is a Dirichlet
     face (p = 0). A capped exit cell is an unknown of the same LCP: its "room" is
     what the door may still pass this step, ``capacity * width * dt``, and its
-    pressure pushes the excess back onto the floor. ``rows`` maps each grid cell
+    pressure pushes the excess back onto the floor. ``width`` is the cell's share
+    of its door's opening (:func:`~crowdfv.grid.door_openings`: the projection of
+    the exit's floor faces, shared in proportion to each cell's floor faces), so a
+    door passes ``capacity * opening`` however deep its exit strip is drawn. ``rows`` maps each grid cell
     to its row (``-1`` elsewhere).
     """
 
@@ -58,7 +61,7 @@ class CongestionOperator:
     red: np.ndarray
     #: per row: True for capped exit rows
     capped: np.ndarray
-    #: per row: door width (m) of a capped exit row (its floor faces times h), 0 for floor rows
+    #: per row: door width (m) of a capped exit row (its share of the door's opening), 0 for floor rows
     door_width: np.ndarray
     #: per row: door capacity, persons/(m s) (0 for floor rows)
     capacity: np.ndarray
@@ -99,7 +102,9 @@ class CongestionOperator:
         ).tocsr()
         ef = exit_faces.ravel()[cells]
         capped = capped_cells.ravel()[cells]
-        width = np.where(capped, diag.ravel()[cells] * grid.h, 0.0)
+        width = np.zeros(n)
+        for door in door_openings(grid):
+            width[rows.ravel()[door.cells]] = door.share()
         cap = np.zeros(n) if grid.capacity is None else np.where(capped, grid.capacity.ravel()[cells], 0.0)
         ncomp, labels = connected_components(L, directed=False)
         has_exit = np.bincount(labels, weights=ef, minlength=ncomp) > 0
