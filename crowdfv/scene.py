@@ -60,7 +60,8 @@ SCHEMES = ("upwind", "muscl")
 #: Slope limiters of the ``muscl`` scheme (``[run] limiter``).
 LIMITERS = ("minmod", "vanleer", "mc", "superbee")
 #: ``[run] preset``: scheme, limiter and cfl chosen from the measured speed-accuracy trade
-#: (``crowdfv bench accuracy``); keys given in ``[run]`` override the preset's.
+#: (``crowdfv bench accuracy``); keys given in ``[run]`` override the preset's, but a preset
+#: named on the command line (:func:`apply_overrides`) overrides the file's keys.
 #: At a fixed grid a smaller cfl only adds numerical diffusion (cfl 1 is on the Pareto front
 #: everywhere), MC beats minmod, and the rest is resolution: ``accurate`` halves the cell.
 PRESETS = {
@@ -568,8 +569,16 @@ def apply_overrides(data: dict, overrides, *, source: str = "<dict>") -> dict:
     Traceback (most recent call last):
     ...
     crowdfv.scene.SceneError: <dict>: run.cfll: --set on a key that does not exist (did you mean 'cfl'?)
+
+    A preset named in the overrides wins over the file's scheme, limiter, cfl
+    and refine; a key the overrides set too wins over the preset:
+
+    >>> d = apply_overrides({"run": {"scheme": "upwind", "cfl": 0.5}}, ["run.preset=balanced", "run.refine=2"])
+    >>> d["run"]["scheme"], d["run"]["limiter"], d["run"]["cfl"], d["run"]["refine"]
+    ('muscl', 'mc', 1.0, 2)
     """
     out = copy.deepcopy(data)
+    given = set()
     for item in overrides:
         key, eq, text = item.partition("=")
         key = key.strip()
@@ -587,6 +596,12 @@ def apply_overrides(data: dict, overrides, *, source: str = "<dict>") -> dict:
         if not isinstance(section, dict):
             raise SceneError(source, parts[0], "is not a table")
         section[parts[1]] = value
+        given.add(key)
+    preset = out.get("run", {}).get("preset") if "run.preset" in given else None
+    if isinstance(preset, str) and preset in PRESETS:  # a bad name is left to parse_scene to report
+        for k, v in PRESETS[preset].items():
+            if f"run.{k}" not in given:
+                out["run"][k] = v
     return out
 
 
