@@ -93,6 +93,12 @@ class Grid:
 
         return Grid2D(dx=self.h, dy=self.h, nx=self.nx, ny=self.ny) + ((self.x0,), (self.y0,))
 
+    @cached_property
+    def memo(self):
+        """A dict for arrays derived from this grid alone, computed once by whoever needs them
+        (keyed by the caller, e.g. :func:`crowdfv.fronts.track_fronts`'s smoothed wall background)."""
+        return {}
+
     def cell_at(self, j, i):
         """Centre of cell ``[j, i]`` in metres, as a string for messages."""
         return f"({self.x0 + (i + 0.5) * self.h:.3g} m, {self.y0 + (j + 0.5) * self.h:.3g} m)"
