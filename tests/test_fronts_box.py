@@ -28,23 +28,27 @@ def same(a, b):
 
 
 @pytest.mark.parametrize("smoothing", [0.5, 1.0, 2.3])
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(8))
 def test_the_box_gives_the_whole_grid_field_and_contours(seed, smoothing):
     rng = np.random.default_rng(seed)
-    ny, nx = rng.integers(8, 60, size=2)
+    ny, nx = rng.integers(20, 90, size=2)
     solid = rng.random((ny, nx)) < 0.05
-    solid[:, rng.integers(0, nx)] |= bool(rng.integers(0, 2))  # sometimes a wall across
+    if rng.integers(0, 2):
+        solid[:, rng.integers(0, nx)] = True  # a wall across
     f = np.zeros((ny, nx))
-    # a blob somewhere, sometimes touching the grid's edges
-    j0, i0 = rng.integers(0, ny), rng.integers(0, nx)
-    f[j0:j0 + rng.integers(1, ny), i0:i0 + rng.integers(1, nx)] = rng.random() * 3.0 + rng.random((1, 1))
-    f[~solid & (rng.random((ny, nx)) < 0.02)] += 1.0
+    # a crowd somewhere, at the grid's edge for some seeds, with a few denser cells in it
+    j0, i0 = (rng.integers(0, ny), rng.integers(0, nx)) if seed % 2 else (0, nx - 6)
+    blob = np.s_[j0:j0 + rng.integers(1, 15), i0:i0 + rng.integers(1, 15)]
+    f[blob] = rng.random() * 3.0
+    f[blob] += rng.random(f[blob].shape) < 0.3
     for low in (-0.5, 0.25):
         bg = smoothed_field(np.zeros(f.shape), low=low, smoothing=smoothing, solid=solid)
         got = smoothed_field(f, low=low, smoothing=smoothing, solid=solid, background=bg)
         assert np.array_equal(got, smoothed_field(f, low=low, smoothing=smoothing, solid=solid))
+        assert not np.array_equal(got, bg)
         kw = dict(x0=0.3, y0=-1.0, h=0.1, smoothing=smoothing, solid=solid)
-        assert same(contours(f, low + 1.0, **kw, background=bg), contours(f, low + 1.0, **kw))
+        a, b = contours(f, low + 1.0, **kw, background=bg), contours(f, low + 1.0, **kw)
+        assert same(a, b)
 
 
 def test_fronts_along_a_run_are_those_of_the_whole_grid():
