@@ -287,10 +287,17 @@ class DoorOpening:
     face_length: float
     #: the component's cell centres' bounding box ``(x0, y0, x1, y1)`` (m), to tell the doors apart
     box: tuple
+    #: the cell side (m) and the opening in cells (``width / h``)
+    h: float
+    opening: int
 
     def share(self):
-        """Width per cell (m) of :attr:`cells`: ``width`` shared in proportion to the floor faces."""
-        return self.width * self.faces / self.faces.sum()
+        """Width per cell (m) of :attr:`cells`: ``width`` shared in proportion to the floor faces.
+
+        Computed as ``faces * h * (opening cells / floor faces)``: a door whose every floor face
+        counts (one cut into a wall) gets exactly ``faces * h`` per cell.
+        """
+        return self.faces * self.h * (self.opening / self.faces.sum())
 
     def to_dict(self):
         """A JSON-ready record: the width, how it was measured, the cell count and the box."""
@@ -327,8 +334,9 @@ def door_openings(grid) -> tuple:
     for k, sl in enumerate(ndimage.find_objects(labels), start=1):
         comp = labels[sl] == k
         cx, cy = np.where(comp, fx[sl], 0), np.where(comp, fy[sl], 0)
-        ext_y = float(np.count_nonzero(cx.any(axis=1)) * h)  # rows with an x-normal face
-        ext_x = float(np.count_nonzero(cy.any(axis=0)) * h)  # columns with a y-normal face
+        n_y = int(np.count_nonzero(cx.any(axis=1)))  # rows with an x-normal face
+        n_x = int(np.count_nonzero(cy.any(axis=0)))  # columns with a y-normal face
+        ext_y, ext_x = n_y * h, n_x * h
         faces = (cx + cy).ravel()
         touching = np.flatnonzero(faces > 0)
         jj, ii = np.divmod(touching, comp.shape[1])
@@ -339,7 +347,8 @@ def door_openings(grid) -> tuple:
         order = np.argsort(flat)
         out.append(DoorOpening(cells=flat[order], faces=faces[touching][order].astype(float),
                                width=max(ext_y, ext_x), measured="x-normal faces" if ext_y >= ext_x else "y-normal faces",
-                               extents=(ext_y, ext_x), face_length=float(faces.sum() * h), box=box))
+                               extents=(ext_y, ext_x), face_length=float(faces.sum() * h), box=box,
+                               h=float(h), opening=max(n_y, n_x)))
     return tuple(out)
 
 

@@ -83,3 +83,29 @@ def test_a_run_without_capped_exits_lists_no_door(tmp_path):
     sc = parse_scene({"domain": {"bounds": [0, 0, 2, 1], "cell": 0.25, "exit": [{"rect": [1.75, 0, 2, 1]}]},
                       "crowd": {"group": [{"rect": [0, 0, 1, 1], "density": 1.0}]}, "run": {"t_end": 0.25}})
     assert simulate(sc).summary["doors"] == []
+
+
+def _validation_scenes():
+    from crowdfv.validation.kretz import bottleneck_scene
+    from crowdfv.validation.standard._common import case_scene, with_capacity
+    for w in (0.4, 0.6, 1.2):
+        yield f"bottleneck b={w}", bottleneck_scene(w, cell=0.1, capacity=1.8)
+    yield "rimea09_4exits", with_capacity(case_scene("rimea09_4exits.toml", 0.2), 1.33)
+    yield "nist_5_2", case_scene("nist_5_2.toml", 0.1)
+
+
+@pytest.mark.parametrize("name,scene", list(_validation_scenes()), ids=lambda v: v if isinstance(v, str) else "")
+def test_a_door_cut_into_a_wall_keeps_its_faces_times_h_exactly(name, scene):
+    """Where every floor face of the door counts (the validation scenes' doors), each cell's width is its faces x h,
+    to the last bit: the budgets, hence every figure of ``crowdfv validate``, are those of counting faces."""
+    from crowdfv.congestion.operator import CongestionOperator
+    from crowdfv.grid import floor_faces
+
+    g = build_grid(scene)
+    op = CongestionOperator.from_grid(g)
+    fx, fy = floor_faces(g.capped, g.floor)
+    faces_h = ((fx + fy) * g.h).ravel()[op.cells][op.capped]
+    assert op.capped.any()
+    np.testing.assert_array_equal(op.door_width[op.capped], faces_h)
+    for door in door_openings(g):
+        assert door.width == pytest.approx(door.face_length)
