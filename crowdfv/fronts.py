@@ -47,17 +47,15 @@ def contours(field, level, *, x0, y0, h, smoothing=1.0, solid=None, solid_value=
     the cells where ``field`` is not 0, plus a margin, and the contours are the
     same, to the last bit, as without it.
     """
-    # deferred: scikit-image is slow to import, and only front tracking needs it
-    from skimage.measure import find_contours
-
+    f = np.asarray(field, dtype=float)
     low = float(level) - 1.0 if solid_value is None else solid_value
-    f = smoothed_field(field, low=low, smoothing=smoothing, solid=solid, background=background)
-    f = np.pad(f, 1, mode="constant", constant_values=min(low, float(f.min()) - 1.0))
-    out = []
-    for c in find_contours(f, level):
-        xy = np.column_stack([x0 + (c[:, 1] - 1 + 0.5) * h, y0 + (c[:, 0] - 1 + 0.5) * h])
-        out.append(xy)
-    return out
+    if background is None or smoothing <= 0:
+        f = smoothed_field(f, low=low, smoothing=smoothing, solid=solid)
+        return _trace(np.pad(f, 1, mode="constant", constant_values=min(low, float(f.min()) - 1.0)), level,
+                      x0=x0, y0=y0, h=h)
+    box = _box(f != 0 if solid is None else (f != 0) & ~solid, smoothing)
+    return _trace(_padded(background, box, lambda sl: f[sl], low=low, smoothing=smoothing, solid=solid), level,
+                  x0=x0, y0=y0, h=h)
 
 
 def smoothed_field(field, *, low, smoothing=1.0, solid=None, background=None):
@@ -76,35 +74,83 @@ def smoothed_field(field, *, low, smoothing=1.0, solid=None, background=None):
     ...                     smoothed_field(f, low=-0.5, solid=solid)))
     True
     """
-    # deferred: scipy.ndimage is slow to import, and only front tracking needs it
-    from scipy.ndimage import gaussian_filter
-
     f = np.asarray(field, dtype=float)
     if smoothing <= 0:
         return f if solid is None else np.where(solid, low, f)
     if background is None:
-        if solid is not None:
-            f = np.where(solid, low, f)
-        f = gaussian_filter(f, sigma=smoothing, mode="nearest", truncate=_TRUNCATE)
-        return f if solid is None else np.where(solid, low, f)
-    active = f != 0 if solid is None else (f != 0) & ~solid
-    if not active.any():
+        return _smooth(f, low=low, smoothing=smoothing, solid=solid)
+    box = _box(f != 0 if solid is None else (f != 0) & ~solid, smoothing)
+    if box is None:
         return background
-    r = int(_TRUNCATE * float(smoothing) + 0.5) + 1  # the kernel's radius in scipy, plus one cell to spare
-    rows, cols = np.flatnonzero(active.any(axis=1)), np.flatnonzero(active.any(axis=0))
-    n = f.shape
-    lo = (max(rows[0] - 2 * r, 0), max(cols[0] - 2 * r, 0))
-    hi = (min(rows[-1] + 1 + 2 * r, n[0]), min(cols[-1] + 1 + 2 * r, n[1]))
-    box = np.s_[lo[0]:hi[0], lo[1]:hi[1]]
-    sub = f[box] if solid is None else np.where(solid[box], low, f[box])
-    sub = gaussian_filter(sub, sigma=smoothing, mode="nearest", truncate=_TRUNCATE)
-    if solid is not None:
-        sub = np.where(solid[box], low, sub)
-    # the exact part: one radius inside the sub-array, except where it ends at the grid's edge
-    a = [r if lo[k] > 0 else 0 for k in (0, 1)]
-    b = [hi[k] - lo[k] - (r if hi[k] < n[k] else 0) for k in (0, 1)]
     out = background.copy()
-    out[lo[0] + a[0]:lo[0] + b[0], lo[1] + a[1]:lo[1] + b[1]] = sub[a[0]:b[0], a[1]:b[1]]
+    _fill(out, f[box[0][0]:box[0][1], box[1][0]:box[1][1]], box, low=low, smoothing=smoothing, solid=solid)
+    return out
+
+
+def _smooth(f, *, low, smoothing, solid):
+    # deferred: scipy.ndimage is slow to import, and only front tracking needs it
+    from scipy.ndimage import gaussian_filter
+
+    if solid is not None:
+        f = np.where(solid, low, f)
+    f = gaussian_filter(f, sigma=smoothing, mode="nearest", truncate=_TRUNCATE)
+    return f if solid is None else np.where(solid, low, f)
+
+
+def _radius(smoothing):
+    """The Gaussian kernel's radius in cells as scipy.ndimage computes it, plus one to spare."""
+    return int(_TRUNCATE * float(smoothing) + 0.5) + 1
+
+
+def _box(active, smoothing):
+    """``((j0, j1), (i0, i1))``: the bounding box of ``active`` grown by two kernel radii (clipped), or None."""
+    rows = np.flatnonzero(active.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(active.any(axis=0))
+    r2 = 2 * _radius(smoothing)
+    n = active.shape
+    return (max(rows[0] - r2, 0), min(rows[-1] + 1 + r2, n[0])), (max(cols[0] - r2, 0), min(cols[-1] + 1 + r2, n[1]))
+
+
+def _fill(out, sub, box, *, low, smoothing, solid):
+    """Smooth ``sub`` (the field on ``box``) and write it into ``out`` (the background) where it is exact.
+
+    Exact: one radius inside the box, except where the box ends at the grid's edge; beyond
+    one radius of the field's support the whole-grid result is the background itself.
+    """
+    (j0, j1), (i0, i1) = box
+    r = _radius(smoothing)
+    sub = _smooth(sub, low=low, smoothing=smoothing, solid=None if solid is None else solid[j0:j1, i0:i1])
+    n = out.shape
+    a0, a1 = (r if j0 > 0 else 0), (r if i0 > 0 else 0)
+    b0, b1 = (j1 - j0) - (r if j1 < n[0] else 0), (i1 - i0) - (r if i1 < n[1] else 0)
+    out[j0 + a0:j0 + b0, i0 + a1:i0 + b1] = sub[a0:b0, a1:b1]
+
+
+def _padded(background, box, sub_of, *, low, smoothing, solid):
+    """The smoothed field padded by one cell of "outside" (as ``np.pad`` would), from ``sub_of(box slices)``."""
+    n = background.shape
+    fpad = np.empty((n[0] + 2, n[1] + 2))
+    inner = fpad[1:-1, 1:-1]
+    inner[...] = background
+    if box is not None:
+        _fill(inner, sub_of(np.s_[box[0][0]:box[0][1], box[1][0]:box[1][1]]), box, low=low, smoothing=smoothing,
+              solid=solid)
+    c = min(low, float(inner.min()) - 1.0)
+    fpad[0, :] = fpad[-1, :] = c
+    fpad[:, 0] = fpad[:, -1] = c
+    return fpad
+
+
+def _trace(fpad, level, *, x0, y0, h):
+    """Contours (metres) of a field padded by one cell."""
+    # deferred: scikit-image is slow to import, and only front tracking needs it
+    from skimage.measure import find_contours
+
+    out = []
+    for c in find_contours(fpad, level):
+        out.append(np.column_stack([x0 + (c[:, 1] - 1 + 0.5) * h, y0 + (c[:, 0] - 1 + 0.5) * h]))
     return out
 
 
@@ -144,17 +190,31 @@ def track_fronts(t, rho, *, grid, rho_max, rho_ref, smoothing=1.0, edge_fraction
     """:class:`Fronts` of a density field ``rho`` on ``grid``.
 
     The smoothed walls (the field of an empty floor) are computed once per grid and level
-    (kept in :attr:`crowdfv.grid.Grid.memo`); each call smooths only the crowd's bounding box.
+    (kept in :attr:`crowdfv.grid.Grid.memo`); each call smooths only the bounding box of the
+    floor cells where ``rho`` is not 0 (plus two kernel radii): the same contours, to the last
+    bit, as smoothing the whole grid.
     """
     solid = ~grid.floor
-    kw = dict(x0=grid.x0, y0=grid.y0, h=grid.h, smoothing=smoothing, solid=solid)
-    pk = ed = []
-    if rho.max(initial=0.0) >= rho_max * PACKED_FRACTION:
-        packed = (rho >= rho_max * PACKED_FRACTION).astype(float)
-        pk = contours(packed, 0.5, **kw, background=_background(grid, low=0.5 - 1.0, smoothing=smoothing))
+    kw = dict(x0=grid.x0, y0=grid.y0, h=grid.h)
+    thr = rho_max * PACKED_FRACTION
     lvl = edge_fraction * rho_ref
-    if rho_ref > 0 and rho.max() > lvl:
-        ed = contours(rho, lvl, **kw, background=_background(grid, low=lvl - 1.0, smoothing=smoothing))
+    want_packed = bool(rho.max(initial=0.0) >= thr)
+    want_edge = bool(rho_ref > 0 and rho.max() > lvl)
+    if smoothing <= 0:
+        pk = contours((rho >= thr).astype(float), 0.5, **kw, smoothing=0, solid=solid) if want_packed else []
+        ed = contours(rho, lvl, **kw, smoothing=0, solid=solid) if want_edge else []
+        return Fronts(t=float(t), packed=pk, edge=ed)
+    box = _box((rho != 0) & grid.floor, smoothing) if (want_packed or want_edge) else None
+    pk = ed = []
+    if want_packed:
+        low = 0.5 - 1.0
+        pk = _trace(_padded(_background(grid, low=low, smoothing=smoothing), box,
+                            lambda sl: (rho[sl] >= thr).astype(float), low=low, smoothing=smoothing, solid=solid),
+                    0.5, **kw)
+    if want_edge:
+        low = lvl - 1.0
+        ed = _trace(_padded(_background(grid, low=low, smoothing=smoothing), box, lambda sl: rho[sl],
+                            low=low, smoothing=smoothing, solid=solid), lvl, **kw)
     return Fronts(t=float(t), packed=pk, edge=ed)
 
 
