@@ -8,8 +8,14 @@ of raw density (whose values near rho_max give hundreds of noise islands):
 - crowd edge: the level ``edge_fraction * rho_ref`` of the smoothed density.
 
 Contours come from :func:`skimage.measure.find_contours` (marching squares,
-linear interpolation between cell centres: sub-cell positions), on a field
-padded with one cell of "outside" so that every contour closes.
+linear interpolation between cell centres: sub-cell positions). Walls
+(solid cells) and the outside of the box neither add to the smoothing nor
+dilute it (normalised convolution over the floor), and a solid cell next
+to the floor takes the mirror value ``2 level - f`` of its largest floor
+neighbour ``f`` (kept below the level), so that a contour meets a wall at
+the wall's face: a front ends at walls instead of half a cell short, and a
+crowd's edge along a wall runs on its face, not into it. A ring of solid
+cells around the box closes every contour.
 
 Examples
 --------
@@ -24,134 +30,200 @@ Examples
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["contours", "smoothed_field", "contour_length", "contour_area", "Fronts", "track_fronts", "PACKED_FRACTION"]
+__all__ = ["contours", "contour_length", "contour_area", "Fronts", "track_fronts", "PACKED_FRACTION"]
 
 #: a cell counts as packed when rho >= rho_max * PACKED_FRACTION
 PACKED_FRACTION = 1.0 - 1e-6
+
+
+def contours(field, level, *, x0, y0, h, smoothing=1.0, solid=None, memo=None):
+    """Closed contours of ``field`` at ``level``, in metres, as a list of ``(m, 2)`` arrays (x, y).
+
+    ``smoothing`` is the Gaussian sigma in cells (0: none), a normalised
+    convolution over the floor (the cells not ``solid``). Solid cells and
+    the outside of the box are walls: a contour meets them at their faces
+    (see the module docstring).
+
+    ``memo``: a dict that belongs to this ``solid`` (:attr:`crowdfv.grid.Grid.memo`). Given,
+    the arrays that depend on the walls alone are kept in it, and the smoothing runs only on
+    the bounding box of the floor cells where ``field`` is not 0, plus a margin: the same
+    contours, to the last bit, as smoothing the whole grid (:func:`_contours_on_box`).
+
+    >>> f = np.zeros((3, 6)); f[:, :2] = 1.0                 # the left 2 columns above the level
+    >>> solid = np.zeros((3, 6), bool); solid[:, 3] = True   # a wall in column 3
+    >>> c, = contours(f, 0.5, x0=0.0, y0=0.0, h=1.0, smoothing=0.0, solid=solid)
+    >>> float(c[:, 0].min()), float(c[:, 0].max()), float(c[:, 1].min()), float(c[:, 1].max())
+    (0.0, 2.0, 0.0, 3.0)
+    """
+    from scipy.ndimage import gaussian_filter  # deferred: slow to import, and only front tracking needs it
+    from skimage.measure import find_contours  # deferred: scikit-image is slow to import (fronts only)
+
+    lvl = float(level)
+    f = np.asarray(field, dtype=float)
+    if memo is not None and smoothing > 0:
+        return _contours_on_box(f, lvl, x0=x0, y0=y0, h=h, smoothing=smoothing, solid=solid, memo=memo)
+    floor = np.ones(f.shape, dtype=bool) if solid is None else ~np.asarray(solid, dtype=bool)
+    floor = np.pad(floor, 1, mode="constant", constant_values=False)   # the box's outside is a wall
+    f = np.where(floor, np.pad(f, 1, mode="constant", constant_values=0.0), 0.0)
+    if smoothing > 0:
+        weight = gaussian_filter(floor.astype(float), sigma=smoothing, mode="constant")
+        f = gaussian_filter(f, sigma=smoothing, mode="constant")
+        f = np.where(floor, f / np.where(weight > 0, weight, 1.0), 0.0)
+    f = _wall_values(f, floor, lvl)
+    out = []
+    for c in find_contours(f, lvl):
+        c = _end_at_faces(c, floor)
+        xy = np.column_stack([x0 + (c[:, 1] - 1 + 0.5) * h, y0 + (c[:, 0] - 1 + 0.5) * h])
+        out.append(xy)
+    return out
+
+
 #: the Gaussian kernel's half-width in sigmas (scipy.ndimage's default ``truncate``)
 _TRUNCATE = 4.0
 
 
-def contours(field, level, *, x0, y0, h, smoothing=1.0, solid=None, solid_value=None, background=None):
-    """Closed contours of ``field`` at ``level``, in metres, as a list of ``(m, 2)`` arrays (x, y).
+def _walls_only(shape, solid, smoothing, level, memo):
+    """``(floor, weight, empty)`` on the padded box: the floor mask, the smoothed floor and the field of an empty floor."""
+    from scipy.ndimage import gaussian_filter  # deferred: slow to import, and only front tracking needs it
 
-    ``smoothing`` is the Gaussian sigma in cells (0: none). ``solid`` cells
-    take ``solid_value`` (default: below the level) so fronts close along walls.
-    ``background``: the smoothed field of a ``field`` that is 0 on every floor
-    cell (:func:`smoothed_field` of zeros, the same ``solid``, ``solid_value``
-    and ``smoothing``); given, the smoothing is done only on the bounding box of
-    the cells where ``field`` is not 0, plus a margin, and the contours are the
-    same, to the last bit, as without it.
-    """
-    f = np.asarray(field, dtype=float)
-    low = float(level) - 1.0 if solid_value is None else solid_value
-    if background is None or smoothing <= 0:
-        f = smoothed_field(f, low=low, smoothing=smoothing, solid=solid)
-        return _trace(np.pad(f, 1, mode="constant", constant_values=min(low, float(f.min()) - 1.0)), level,
-                      x0=x0, y0=y0, h=h)
-    box = _box(f != 0 if solid is None else (f != 0) & ~solid, smoothing)
-    return _trace(_padded(background, box, lambda sl: f[sl], low=low, smoothing=smoothing, solid=solid), level,
-                  x0=x0, y0=y0, h=h)
+    key = ("fronts.walls", tuple(shape), float(smoothing), float(level))
+    if key not in memo:
+        floor = np.ones(shape, dtype=bool) if solid is None else ~np.asarray(solid, dtype=bool)
+        floor = np.pad(floor, 1, mode="constant", constant_values=False)
+        weight = gaussian_filter(floor.astype(float), sigma=smoothing, mode="constant", truncate=_TRUNCATE)
+        empty = _wall_values(np.zeros(floor.shape), floor, level)
+        for a in (floor, weight, empty):
+            a.flags.writeable = False
+        memo[key] = (floor, weight, empty)
+    return memo[key]
 
 
-def smoothed_field(field, *, low, smoothing=1.0, solid=None, background=None):
-    """The field whose level sets are the fronts: ``field`` with ``low`` on ``solid``, Gaussian-smoothed, ``low`` on ``solid``.
+def _contours_on_box(f, lvl, *, x0, y0, h, smoothing, solid, memo):
+    """:func:`contours` with the smoothing on the field's bounding box only; the same contours bit for bit.
 
-    ``smoothing`` is the Gaussian sigma in cells (0: none; ``mode="nearest"`` at the box's edges).
-    With ``background`` (this function's result for a field that is 0 on the floor), only the
-    bounding box of the floor cells where ``field`` is not 0 is smoothed, on a sub-array reaching
-    two kernel radii beyond it; outside one radius the result is ``background``, inside it the
-    same sums in the same order as on the whole grid: the array is equal to the whole-grid one.
+    The field is 0 outside the box ``B`` of its nonzero floor cells. The smoothed field
+    (a convolution with zero padding) is then exactly 0 beyond one kernel radius ``r`` of
+    ``B``, and the wall values (which read the 4 neighbours) differ from those of an empty
+    floor only within ``r + 1``. So ``B`` grown by ``r + 3`` is smoothed with the same
+    zero padding (the same sums, in the same order, as on the whole box), and its interior
+    (one cell in, except at the box's edge) replaces the empty floor's field there.
 
-    >>> f = np.zeros((30, 40)); f[10:14, 5:9] = 1.0
-    >>> solid = np.zeros(f.shape, bool); solid[:, -2:] = True
-    >>> bg = smoothed_field(np.zeros(f.shape), low=-0.5, solid=solid)
-    >>> bool(np.array_equal(smoothed_field(f, low=-0.5, solid=solid, background=bg),
-    ...                     smoothed_field(f, low=-0.5, solid=solid)))
+    >>> f = np.zeros((40, 50)); f[10:15, 20:26] = 3.0; f[12, 22] = 5.0
+    >>> solid = np.zeros(f.shape, bool); solid[:, 30] = True; solid[25:, :] = True
+    >>> kw = dict(x0=0.0, y0=0.0, h=0.1, smoothing=1.0, solid=solid)
+    >>> a, b = contours(f, 2.0, **kw, memo={}), contours(f, 2.0, **kw)
+    >>> len(a) == len(b) and all(np.array_equal(p, q) for p, q in zip(a, b))
     True
     """
-    f = np.asarray(field, dtype=float)
-    if smoothing <= 0:
-        return f if solid is None else np.where(solid, low, f)
-    if background is None:
-        return _smooth(f, low=low, smoothing=smoothing, solid=solid)
-    box = _box(f != 0 if solid is None else (f != 0) & ~solid, smoothing)
-    if box is None:
-        return background
-    out = background.copy()
-    _fill(out, f[box[0][0]:box[0][1], box[1][0]:box[1][1]], box, low=low, smoothing=smoothing, solid=solid)
-    return out
+    from scipy.ndimage import gaussian_filter  # deferred: slow to import, and only front tracking needs it
+    from skimage.measure import find_contours  # deferred: scikit-image is slow to import (fronts only)
 
-
-def _smooth(f, *, low, smoothing, solid):
-    # deferred: scipy.ndimage is slow to import, and only front tracking needs it
-    from scipy.ndimage import gaussian_filter
-
-    if solid is not None:
-        f = np.where(solid, low, f)
-    f = gaussian_filter(f, sigma=smoothing, mode="nearest", truncate=_TRUNCATE)
-    return f if solid is None else np.where(solid, low, f)
-
-
-def _radius(smoothing):
-    """The Gaussian kernel's radius in cells as scipy.ndimage computes it, plus one to spare."""
-    return int(_TRUNCATE * float(smoothing) + 0.5) + 1
-
-
-def _box(active, smoothing):
-    """``((j0, j1), (i0, i1))``: the bounding box of ``active`` grown by two kernel radii (clipped), or None."""
+    floor, weight, empty = _walls_only(f.shape, solid, smoothing, lvl, memo)
+    active = f != 0 if solid is None else (f != 0) & ~np.asarray(solid, dtype=bool)
     rows = np.flatnonzero(active.any(axis=1))
-    if rows.size == 0:
-        return None
-    cols = np.flatnonzero(active.any(axis=0))
-    r2 = 2 * _radius(smoothing)
-    n = active.shape
-    return (max(rows[0] - r2, 0), min(rows[-1] + 1 + r2, n[0])), (max(cols[0] - r2, 0), min(cols[-1] + 1 + r2, n[1]))
+    out = empty
+    if rows.size:
+        cols = np.flatnonzero(active.any(axis=0))
+        m = int(_TRUNCATE * float(smoothing) + 0.5) + 3  # scipy's kernel radius, plus 3 (see above)
+        N = floor.shape
+        # the grown box in padded indices (field row j is padded row j + 1), clipped to the padded box
+        a0, a1 = max(rows[0] + 1 - m, 0), min(rows[-1] + 2 + m, N[0])
+        b0, b1 = max(cols[0] + 1 - m, 0), min(cols[-1] + 2 + m, N[1])
+        sub = np.zeros((a1 - a0, b1 - b0))
+        r0, r1 = max(a0 - 1, 0), min(a1 - 1, f.shape[0])
+        c0, c1 = max(b0 - 1, 0), min(b1 - 1, f.shape[1])
+        sub[r0 + 1 - a0:r1 + 1 - a0, c0 + 1 - b0:c1 + 1 - b0] = f[r0:r1, c0:c1]
+        fl, w = floor[a0:a1, b0:b1], weight[a0:a1, b0:b1]
+        sub = np.where(fl, sub, 0.0)
+        sub = gaussian_filter(sub, sigma=smoothing, mode="constant", truncate=_TRUNCATE)
+        sub = _wall_values(np.where(fl, sub / np.where(w > 0, w, 1.0), 0.0), fl, lvl)
+        i0, j0 = (1 if a0 > 0 else 0), (1 if b0 > 0 else 0)
+        i1, j1 = (a1 - a0) - (1 if a1 < N[0] else 0), (b1 - b0) - (1 if b1 < N[1] else 0)
+        out = empty.copy()
+        out[a0 + i0:a0 + i1, b0 + j0:b0 + j1] = sub[i0:i1, j0:j1]
+    res = []
+    for c in find_contours(out, lvl):
+        c = _end_at_faces(c, floor)
+        res.append(np.column_stack([x0 + (c[:, 1] - 1 + 0.5) * h, y0 + (c[:, 0] - 1 + 0.5) * h]))
+    return res
 
 
-def _fill(out, sub, box, *, low, smoothing, solid):
-    """Smooth ``sub`` (the field on ``box``) and write it into ``out`` (the background) where it is exact.
+def _wall_values(f, floor, level):
+    """``f`` on the floor; on a solid cell ``min(2 level - max of its floor neighbours, level - margin)``.
 
-    Exact: one radius inside the box, except where the box ends at the grid's edge; beyond
-    one radius of the field's support the whole-grid result is the background itself.
+    Linear interpolation between a floor cell of value ``a >= level`` and its
+    solid neighbour of value ``2 level - a`` crosses the level half-way, at
+    the face between them. Solid cells without a floor neighbour (4-way) get
+    ``level - 1 - |level|``; every solid cell stays below the level, so
+    contours close along walls.
     """
-    (j0, j1), (i0, i1) = box
-    r = _radius(smoothing)
-    sub = _smooth(sub, low=low, smoothing=smoothing, solid=None if solid is None else solid[j0:j1, i0:i1])
-    n = out.shape
-    a0, a1 = (r if j0 > 0 else 0), (r if i0 > 0 else 0)
-    b0, b1 = (j1 - j0) - (r if j1 < n[0] else 0), (i1 - i0) - (r if i1 < n[1] else 0)
-    out[j0 + a0:j0 + b0, i0 + a1:i0 + b1] = sub[a0:b0, a1:b1]
+    ny, nx = f.shape
+    best = np.full(f.shape, -np.inf)
+    g = np.where(floor, f, -np.inf)
+    best[1:, :] = np.maximum(best[1:, :], g[:-1, :])
+    best[:-1, :] = np.maximum(best[:-1, :], g[1:, :])
+    best[:, 1:] = np.maximum(best[:, 1:], g[:, :-1])
+    best[:, :-1] = np.maximum(best[:, :-1], g[:, 1:])
+    margin = 1e-6 * max(abs(level), 1.0)
+    low = level - 1.0 - abs(level)
+    wall = np.where(np.isfinite(best), np.minimum(2.0 * level - best, level - margin), low)
+    return np.where(floor, f, wall)
 
 
-def _padded(background, box, sub_of, *, low, smoothing, solid):
-    """The smoothed field padded by one cell of "outside" (as ``np.pad`` would), from ``sub_of(box slices)``."""
-    n = background.shape
-    fpad = np.empty((n[0] + 2, n[1] + 2))
-    inner = fpad[1:-1, 1:-1]
-    inner[...] = background
-    if box is not None:
-        _fill(inner, sub_of(np.s_[box[0][0]:box[0][1], box[1][0]:box[1][1]]), box, low=low, smoothing=smoothing,
-              solid=solid)
-    c = min(low, float(inner.min()) - 1.0)
-    fpad[0, :] = fpad[-1, :] = c
-    fpad[:, 0] = fpad[:, -1] = c
-    return fpad
+def _end_at_faces(c, floor):
+    """Square off the corner where a contour leaves the floor for a wall face.
 
+    ``c`` holds marching-squares vertices ``(row, col)`` in cell-centre
+    index coordinates. Where a vertex ``P`` crossing between two floor
+    cells of a row (column) next to a wall is followed (or preceded) by a
+    vertex ``Q`` on that wall's face, the segment ``P Q`` cuts the corner
+    of the cell; the foot of ``P`` on the face, ``R``, is put between them,
+    so the front meets the wall at its own position along it.
+    """
+    if len(c) < 2:
+        return c
+    ny, nx = floor.shape
 
-def _trace(fpad, level, *, x0, y0, h):
-    """Contours (metres) of a field padded by one cell."""
-    # deferred: scikit-image is slow to import, and only front tracking needs it
-    from skimage.measure import find_contours
+    def on_line(v):
+        return abs(v - round(v)) < 1e-9
 
-    out = []
-    for c in find_contours(fpad, level):
-        out.append(np.column_stack([x0 + (c[:, 1] - 1 + 0.5) * h, y0 + (c[:, 0] - 1 + 0.5) * h]))
-    return out
+    def is_floor(j, i):
+        return 0 <= j < ny and 0 <= i < nx and bool(floor[j, i])
+
+    def foot(p, q):
+        for a in (0, 1):                       # a: the axis along which p sits on a line of cell centres
+            b = 1 - a
+            if not on_line(p[a]) or on_line(p[b]) or not on_line(q[a] - 0.5):
+                continue
+            side = q[a] - p[a]
+            if abs(abs(side) - 0.5) > 1e-9:
+                continue
+            k = int(math.floor(p[b] + 0.5))        # the cell whose face the foot lies on
+            inner = [int(round(p[a])), k]
+            outer = [int(round(p[a] + 2 * side)), k]
+            if a == 1:
+                inner.reverse()
+                outer.reverse()
+            if is_floor(*inner) and not is_floor(*outer):
+                r = np.empty(2)
+                r[a], r[b] = q[a], p[b]
+                return r
+        return None
+
+    out = [c[0]]
+    for p, q in zip(c[:-1], c[1:]):
+        r = foot(p, q)
+        if r is None:
+            r = foot(q, p)
+        if r is not None:
+            out.append(r)
+        out.append(q)
+    return np.array(out)
 
 
 def contour_length(xy):
@@ -189,40 +261,14 @@ class Fronts:
 def track_fronts(t, rho, *, grid, rho_max, rho_ref, smoothing=1.0, edge_fraction=0.5):
     """:class:`Fronts` of a density field ``rho`` on ``grid``.
 
-    The smoothed walls (the field of an empty floor) are computed once per grid and level
-    (kept in :attr:`crowdfv.grid.Grid.memo`); each call smooths only the bounding box of the
-    floor cells where ``rho`` is not 0 (plus two kernel radii): the same contours, to the last
-    bit, as smoothing the whole grid.
+    The arrays that depend on the walls alone are computed once per grid (kept in
+    :attr:`crowdfv.grid.Grid.memo`), and each output smooths only the crowd's bounding box:
+    the same contours, to the last bit, as on the whole grid (:func:`contours` with ``memo``).
     """
     solid = ~grid.floor
-    kw = dict(x0=grid.x0, y0=grid.y0, h=grid.h)
-    thr = rho_max * PACKED_FRACTION
+    packed = (rho >= rho_max * PACKED_FRACTION).astype(float)
+    kw = dict(x0=grid.x0, y0=grid.y0, h=grid.h, smoothing=smoothing, solid=solid, memo=grid.memo)
+    pk = contours(packed, 0.5, **kw) if packed.any() else []
     lvl = edge_fraction * rho_ref
-    want_packed = bool(rho.max(initial=0.0) >= thr)
-    want_edge = bool(rho_ref > 0 and rho.max() > lvl)
-    if smoothing <= 0:
-        pk = contours((rho >= thr).astype(float), 0.5, **kw, smoothing=0, solid=solid) if want_packed else []
-        ed = contours(rho, lvl, **kw, smoothing=0, solid=solid) if want_edge else []
-        return Fronts(t=float(t), packed=pk, edge=ed)
-    box = _box((rho != 0) & grid.floor, smoothing) if (want_packed or want_edge) else None
-    pk = ed = []
-    if want_packed:
-        low = 0.5 - 1.0
-        pk = _trace(_padded(_background(grid, low=low, smoothing=smoothing), box,
-                            lambda sl: (rho[sl] >= thr).astype(float), low=low, smoothing=smoothing, solid=solid),
-                    0.5, **kw)
-    if want_edge:
-        low = lvl - 1.0
-        ed = _trace(_padded(_background(grid, low=low, smoothing=smoothing), box, lambda sl: rho[sl],
-                            low=low, smoothing=smoothing, solid=solid), lvl, **kw)
+    ed = contours(rho, lvl, **kw) if (rho_ref > 0 and rho.max() > lvl) else []
     return Fronts(t=float(t), packed=pk, edge=ed)
-
-
-def _background(grid, *, low, smoothing):
-    """:func:`smoothed_field` of an empty floor on ``grid`` (computed once per grid, ``low`` and ``smoothing``)."""
-    key = ("fronts.background", float(low), float(smoothing))
-    if key not in grid.memo:
-        bg = smoothed_field(np.zeros(grid.shape), low=low, smoothing=smoothing, solid=~grid.floor)
-        bg.flags.writeable = False
-        grid.memo[key] = bg
-    return grid.memo[key]
