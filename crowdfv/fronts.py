@@ -215,15 +215,27 @@ def _end_at_faces(c, floor):
                 return r
         return None
 
-    out = [c[0]]
-    for p, q in zip(c[:-1], c[1:]):
-        r = foot(p, q)
+    # the pairs that may have a foot (foot's first tests, on all pairs at once); foot decides on them
+    P, Q = c[:-1], c[1:]
+    maybe = np.zeros(len(P), dtype=bool)
+    for p, q in ((P, Q), (Q, P)):
+        for a in (0, 1):
+            maybe |= (_on_line(p[:, a]) & ~_on_line(p[:, 1 - a]) & _on_line(q[:, a] - 0.5)
+                      & (np.abs(np.abs(q[:, a] - p[:, a]) - 0.5) <= 1e-9))
+    at, feet = [], []
+    for k in np.flatnonzero(maybe):
+        r = foot(P[k], Q[k])
         if r is None:
-            r = foot(q, p)
+            r = foot(Q[k], P[k])
         if r is not None:
-            out.append(r)
-        out.append(q)
-    return np.array(out)
+            at.append(k + 1)
+            feet.append(r)
+    return np.insert(c, at, feet, axis=0) if at else np.array(c)
+
+
+def _on_line(v):
+    """``on_line`` of :func:`_end_at_faces` on an array: within 1e-9 of a whole number."""
+    return np.abs(v - np.round(v)) < 1e-9
 
 
 def contour_length(xy):

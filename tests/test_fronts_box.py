@@ -63,3 +63,65 @@ def test_fronts_along_a_run_are_those_of_the_whole_grid():
         assert same(fr.packed, pk) and same(fr.edge, ed)
         seen_packed += bool(pk)
     assert seen_packed >= 2  # the packed front was there to compare
+
+
+def _end_at_faces_one_by_one(c, floor):
+    """The loop :func:`crowdfv.fronts._end_at_faces` runs, asked of every pair of vertices."""
+    import math
+
+    ny, nx = floor.shape
+
+    def on_line(v):
+        return abs(v - round(v)) < 1e-9
+
+    def is_floor(j, i):
+        return 0 <= j < ny and 0 <= i < nx and bool(floor[j, i])
+
+    def foot(p, q):
+        for a in (0, 1):
+            b = 1 - a
+            if not on_line(p[a]) or on_line(p[b]) or not on_line(q[a] - 0.5):
+                continue
+            side = q[a] - p[a]
+            if abs(abs(side) - 0.5) > 1e-9:
+                continue
+            k = int(math.floor(p[b] + 0.5))
+            inner = [int(round(p[a])), k]
+            outer = [int(round(p[a] + 2 * side)), k]
+            if a == 1:
+                inner.reverse()
+                outer.reverse()
+            if is_floor(*inner) and not is_floor(*outer):
+                r = np.empty(2)
+                r[a], r[b] = q[a], p[b]
+                return r
+        return None
+
+    out = [c[0]]
+    for p, q in zip(c[:-1], c[1:]):
+        r = foot(p, q)
+        if r is None:
+            r = foot(q, p)
+        if r is not None:
+            out.append(r)
+        out.append(q)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_feet_on_wall_faces_are_those_of_the_vertex_by_vertex_loop(seed):
+    from skimage.measure import find_contours
+
+    from crowdfv.fronts import _end_at_faces, _wall_values
+
+    rng = np.random.default_rng(seed)
+    ny, nx = rng.integers(10, 50, size=2)
+    floor = np.pad(rng.random((ny, nx)) > 0.15, 1, constant_values=False)
+    f = np.where(floor, rng.random(floor.shape) * (rng.random(floor.shape) < 0.6), 0.0)
+    f = _wall_values(f, floor, 0.5)
+    feet = 0
+    for c in find_contours(f, 0.5):
+        got, want = _end_at_faces(c, floor), _end_at_faces_one_by_one(c, floor)
+        assert np.array_equal(got, want)
+        feet += len(want) - len(c)
+    assert feet > 0  # some contours met a wall face
