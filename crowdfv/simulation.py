@@ -52,6 +52,7 @@ from .grid import build_grid, door_openings, exit_cells, fipy_face_vector, initi
 from .output import TIMESERIES_COLUMNS, standard_handlers
 from .run import Interrupted, Result, output_times
 from .run import run as run_loop
+from .wasserstein_stepper import W2StepError, WassersteinStepper
 from .scene import Scene
 from .transport import scheme_for, stable_dt
 
@@ -141,6 +142,10 @@ class Simulation:
         self.setup_seconds = time.perf_counter() - t0
         self.evacuation_times = {lvl: None for lvl in EVACUATION_LEVELS}
         self._prev_frac = 0.0
+        self._stepper = None  # run.step = "jko" | "w2-projection": the W2 step replaces transport + LCP
+        if scene.run.step != "splitting":
+            self._stepper = WassersteinStepper(self)
+            self.setup_seconds = time.perf_counter() - t0
 
     # ------------------------------------------------------------------
     # state, as numbers and as FiPy variables
@@ -197,6 +202,7 @@ class Simulation:
     def components(self):
         """Which model components this run needed so far."""
         return {
+            "step": self.scene.run.step,
             "eikonal": True,
             "transport": self.transport.__name__,
             "lcp": self.counters["pressure_steps"] > 0,
@@ -206,6 +212,7 @@ class Simulation:
             "fronts": bool(self.scene.output.fronts),
             "lcp_fallbacks": self.counters["fallbacks"],
             "dt_halvings": self.counters["dt_halvings"],
+            **(self._stepper.components() if self._stepper is not None else {}),
         }
 
     # ------------------------------------------------------------------
@@ -263,6 +270,12 @@ class Simulation:
 
     def step(self, dt=None) -> StepInfo:
         """Advance by ``min(dt, stable dt)``; halve dt (up to ``run.max_dt_halvings``) if bounds fail."""
+        if self._stepper is not None:
+            try:
+                dt = self._stepper.step(self, dt)
+            except W2StepError as err:
+                raise SolverError(str(err)) from None
+            return StepInfo(t=self.t, dt=dt, pressure=False, lcp=None, halvings=0, fallback=False)
         dt = self.dt_stable if dt is None else min(float(dt), self.dt_stable)
         if not math.isfinite(dt):
             dt = self.scene.run.output_every  # nothing moves: any step is exact
@@ -428,6 +441,8 @@ class Simulation:
         """
         state = {k: _copy.deepcopy(getattr(self, k)) if copy else getattr(self, k) for k in self._STATE}
         state.update(self.projector.state(copy=copy))
+        if self._stepper is not None:  # the W2 step's warm start
+            state["w2_warm"] = _copy.deepcopy(self._stepper.warm) if copy else self._stepper.warm
         return state
 
     def restore(self, state: dict):
@@ -437,12 +452,14 @@ class Simulation:
         for k in self._STATE:
             setattr(self, k, _copy.deepcopy(state[k]))
         self.projector.restore(state)
+        if self._stepper is not None:
+            self._stepper.warm = _copy.deepcopy(state.get("w2_warm"))
 
     # ------------------------------------------------------------------
     # the loop
     # ------------------------------------------------------------------
     def run(self, handlers=(), *, progress=False, checkpoint=None, resume=None, stop=None) -> Result:
-        """Run to ``run.t_end``, calling every handler at each output time: :func:`crowdfv.run.run` on this simulation."""
+        """Run to ``run.t_end``, calling every handler at each output time (:func:`crowdfv.run.run`)."""
         return run_loop(self, handlers, progress=progress, checkpoint=checkpoint, resume=resume, stop=stop)
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from crowdfv.cli import main
 from crowdfv.output import read_timeseries
-from crowdfv.output import read_fields, read_fronts
+from crowdfv.output import read_fields
 
 ROOT = Path(__file__).resolve().parent.parent
 ROOM = ROOT / "examples" / "room.toml"
@@ -81,7 +81,7 @@ def test_compare_recording_entities_timeline_and_blueprint(compared):
     assert all(t is None for t, _ in rows["/fv/map"]) and all(t is None for t, _ in rows["/ca/map"])
 
     names = {}
-    for path, cols in blueprint:
+    for _path, cols in blueprint:
         if "ViewBlueprint:display_name" in cols:
             names[cols["ViewBlueprint:display_name"][0][0]] = cols["ViewBlueprint:class_identifier"][0][0]
     assert names["Continuum: density (persons/m²)"] == "2D"

@@ -1,0 +1,47 @@
+"""The W2 steps against the closed forms (coarse grids; the full tables: python -m crowdfv.wasserstein_study)."""
+
+import math
+
+import pytest
+
+from crowdfv.verification.study import CASES, run_case
+from crowdfv.wasserstein_study import format_rows, saturated_annulus
+
+
+def test_saturated_annulus_follows_the_papers_radial_scheme():
+    """rho^0 = 1: the 2-D JKO step's b(T) is the radial minimizing movement's to a fraction of its time error."""
+    (row,) = saturated_annulus(taus=(0.4,), cells=20, T=0.8)
+    assert abs(row["b_jko2d"] - row["b_radial"]) < 0.02  # h = 0.2
+    assert row["err_radial"] > 3 * abs(row["b_jko2d"] - row["b_radial"])  # the time error dominates
+
+
+@pytest.mark.slow
+def test_saturated_annulus_order_in_tau():
+    rows = saturated_annulus(taus=(0.4, 0.2, 0.1), cells=40)
+    for r in rows:
+        assert abs(r["b_jko2d"] - r["b_radial"]) < 0.03
+    assert all(0.8 < r["order_radial"] < 1.3 for r in rows[1:])
+    assert rows[-1]["err_jko2d"] < 0.3 * rows[0]["err_jko2d"]
+
+
+def _w1_order(step, levels):
+    errs = []
+    for n in levels:
+        r = run_case(CASES["annulus"], cells=n, cfl=1.0, overrides=[f"run.step={step}", "run.output_every=0.125"])
+        r.update(step=step, study="h", tau=1.0, order_L1=math.nan, order_front=math.nan, order_evac=math.nan,
+                 order_W1=math.nan)
+        assert step in format_rows([r])
+        assert abs(r["evac"]) < 0.25
+        errs.append(r["W1"])
+    return math.log(errs[0] / errs[1]) / math.log(levels[1] / levels[0])
+
+
+def test_annulus_jko_converges_in_h():
+    """W1 of the radial mass at t = 0.5, 16 and 32 cells across: measured order 1.75 (0.043, 0.013)."""
+    assert _w1_order("jko", (16, 32)) > 0.5
+
+
+@pytest.mark.slow
+def test_annulus_w2_projection_converges_in_h():
+    """Measured order 1.2 (0.062, 0.038 at 16 and 24 cells across)."""
+    assert _w1_order("w2-projection", (16, 24)) > 0.5
