@@ -88,7 +88,8 @@ _TRUNCATE = 4.0
 
 
 def _walls_only(shape, solid, smoothing, level, memo):
-    """``(floor, weight, empty)`` on the padded box: the floor mask, the smoothed floor and the field of an empty floor."""
+    """``(floor, weight, empty)`` on the padded box: the floor mask, the smoothed floor and the field of an
+    empty floor."""
     from scipy.ndimage import gaussian_filter  # deferred: slow to import, and only front tracking needs it
 
     key = ("fronts.walls", tuple(shape), float(smoothing), float(level))

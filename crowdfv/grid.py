@@ -385,7 +385,8 @@ def door_openings(grid) -> tuple:
                grid.x0 + (is_.max() + 0.5) * h, grid.y0 + (js.max() + 0.5) * h)
         order = np.argsort(flat)
         out.append(DoorOpening(cells=flat[order], faces=faces[touching][order].astype(float),
-                               width=max(ext_y, ext_x), measured="x-normal faces" if ext_y >= ext_x else "y-normal faces",
+                               width=max(ext_y, ext_x),
+                               measured="x-normal faces" if ext_y >= ext_x else "y-normal faces",
                                extents=(ext_y, ext_x), face_length=float(faces.sum() * h), box=box,
                                h=float(h), opening=max(n_y, n_x)))
     return tuple(out)

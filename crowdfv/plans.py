@@ -265,7 +265,8 @@ def _read_geojson(path, units, fail):
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         fail(f"cannot read the GeoJSON ({err.__class__.__name__}: {err})")
-    if not isinstance(data, dict) or data.get("type") != "FeatureCollection" or not isinstance(data.get("features"), list):
+    if (not isinstance(data, dict) or data.get("type") != "FeatureCollection"
+            or not isinstance(data.get("features"), list)):
         fail("expected a GeoJSON FeatureCollection")
     items, ignored = [], defaultdict(Counter)
     for k, feat in enumerate(data["features"]):

@@ -572,7 +572,8 @@ class _Parser:
             v = value[role]
             v = [v] if isinstance(v, str) else v
             if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
-                self.fail(f"{key}.{role}", f"expected a list of layer names (globs such as \"ROOM*\"), got {_describe(value[role])}")
+                self.fail(f"{key}.{role}", f"expected a list of layer names (globs such as \"ROOM*\"), "
+                          f"got {_describe(value[role])}")
             out.append((role, tuple(v)))
         return tuple(out)
 

@@ -282,5 +282,6 @@ def invalid_reason(geom):
     if not m:
         return f"the geometry is not valid ({reason})"
     what = m.group(1).strip().lower()
-    what = "intersects itself" if "self-intersection" in what or "self intersection" in what else f"is not valid ({what})"
+    self_crossing = "self-intersection" in what or "self intersection" in what
+    what = "intersects itself" if self_crossing else f"is not valid ({what})"
     return f"the polygon {what} at ({float(m.group(2)):.6g}, {float(m.group(3)):.6g})"

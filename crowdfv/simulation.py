@@ -460,7 +460,8 @@ class Simulation:
             return {}
         out = {}
         if self.named.exit_names:
-            out["exits"] = {n: {"evacuated": float(v), "share": float(v / self.evacuated) if self.evacuated > 0 else None}
+            out["exits"] = {n: {"evacuated": float(v),
+                                "share": float(v / self.evacuated) if self.evacuated > 0 else None}
                             for n, v in zip(self.named.exit_names, self.exit_evacuated)}
         if self.named.room_names:
             now = self.named.inside(self.rho, self.grid.cell_area)

@@ -25,7 +25,8 @@ def door_scene(depth, h, *, exit_rect=None, t_end=6.0):
 
 
 def capped_flow(scene, *, start=3.0, end=6.0):
-    """Mean outflow (persons/s) on [start, end], once the jam sits in front of the door, checking the state each step."""
+    """Mean outflow (persons/s) on [start, end], once the jam sits in front of the door, checking the state
+    each step."""
     sim = Simulation(scene)
     sim.advance_to(start)
     e0, t0 = sim.evacuated, sim.t

@@ -48,7 +48,8 @@ def test_named_columns_add_up_and_summary_gives_shares_and_clearance(tmp_path, c
     assert rooms["west"]["initial"] == pytest.approx(4.0 * 2.4 * 2.6, rel=1e-9) and rooms["east"]["initial"] == 0.0
     if summ["evacuation_times"]["100%"] is not None:
         dt = res.simulation.dt_stable  # clearance is taken at the end of a step, the evacuation time interpolated
-        assert rooms["west"]["clearance_time"] < rooms["east"]["clearance_time"] <= summ["evacuation_times"]["100%"] + dt
+        last = summ["evacuation_times"]["100%"] + dt
+        assert rooms["west"]["clearance_time"] < rooms["east"]["clearance_time"] <= last
         t = ts["t"]
         west_clear = t[ts["inside_west"] <= 1e-4 * ts["inside"][0]]
         assert west_clear[0] >= rooms["west"]["clearance_time"] - 1e-9
@@ -78,7 +79,8 @@ def test_scenes_without_names_keep_their_columns_and_summary(tmp_path):
 
 def test_a_name_with_a_comma_is_refused():
     with pytest.raises(SceneError, match=r"domain.exit\[0\].name: 'a, b': a name is a column of timeseries.csv"):
-        parse_scene({"domain": {"bounds": [0, 0, 1, 1], "cell": 0.1, "exit": [{"rect": [0, 0, 1, 0.2], "name": "a, b"}]},
+        parse_scene({"domain": {"bounds": [0, 0, 1, 1], "cell": 0.1,
+                                "exit": [{"rect": [0, 0, 1, 0.2], "name": "a, b"}]},
                      "run": {"t_end": 1}})
 
 

@@ -76,7 +76,8 @@ def feature(layer, geom, **props):
 def two_rooms(door=True):
     """8 m x 4 m: outer walls (a ring polygon), a partition (a line) with a 1 m door, an exit in the right wall."""
     part = ["LINESTRING (4 0, 4 1.5)", "LINESTRING (4 2.5, 4 4)"] if door else ["LINESTRING (4 0, 4 4)"]
-    feats = [feature("wall", "POLYGON ((-0.2 -0.2, 8.2 -0.2, 8.2 4.2, -0.2 4.2, -0.2 -0.2), (0 0, 8 0, 8 4, 0 4, 0 0))"),
+    feats = [feature("wall", "POLYGON ((-0.2 -0.2, 8.2 -0.2, 8.2 4.2, -0.2 4.2, -0.2 -0.2), "
+                             "(0 0, 8 0, 8 4, 0 4, 0 0))"),
              *[feature("wall", w) for w in part],
              feature("exit", "POLYGON ((8 1.5, 8.2 1.5, 8.2 2.5, 8 2.5, 8 1.5))", name="east door"),
              feature("furniture", {"type": "Point", "coordinates": [1, 1]}),
@@ -162,7 +163,8 @@ def test_bad_geojson_plans_give_one_line_errors(tmp_path):
     with pytest.warns(UserWarning, match="furniture"):
         assert load_scene(plan_scene(tmp_path, fc_mm, extra='plan_units = "mm"')).domain.all_wall
     fc_bad = two_rooms()
-    fc_bad["features"].append(feature("wall", {"type": "Polygon", "coordinates": [[[0, 0], [2, 2], [2, 0], [0, 2], [0, 0]]]}))
+    bowtie = {"type": "Polygon", "coordinates": [[[0, 0], [2, 2], [2, 0], [0, 2], [0, 0]]]}
+    fc_bad["features"].append(feature("wall", bowtie))
     assert "Polygon on layer 'wall': the polygon intersects itself at (1, 1)" in _error(plan_scene(tmp_path, fc_bad))
     with pytest.raises(SceneError, match="floor.geojson: cannot read the GeoJSON"):
         load_scene(plan_scene(tmp_path, "{not json"))
@@ -195,12 +197,14 @@ def two_rooms_dxf(path, *, units=4, door=True):
     msp.add_arc((6000, 4000), 500, 210, 330, dxfattribs={"layer": "A-WALL"})  # a curved screen, free-standing
     msp.add_circle((2000, 2000), 200, dxfattribs={"layer": "COLUMNS"})
     msp.add_ellipse((6000, 2000), major_axis=(400, 0), ratio=0.5, dxfattribs={"layer": "COLUMNS"})  # closed
-    msp.add_polyline2d([(6500, 500), (7000, 500), (7000, 800), (6500, 800)], close=True, dxfattribs={"layer": "COLUMNS"})
+    msp.add_polyline2d([(6500, 500), (7000, 500), (7000, 800), (6500, 800)], close=True,
+                       dxfattribs={"layer": "COLUMNS"})
     desk = doc.blocks.new("DESK")
     desk.add_lwpolyline([(0, 0), (800, 0), (800, 400), (0, 400)], close=True)  # layer 0: takes the INSERT's
     msp.add_blockref("DESK", (500, 3000), dxfattribs={"layer": "FURNITURE"})
     msp.add_blockref("DESK", (5000, 500), dxfattribs={"layer": "FURNITURE", "rotation": 90})
-    msp.add_lwpolyline([(8000, 1500), (8200, 1500), (8200, 2500), (8000, 2500)], close=True, dxfattribs={"layer": "EXIT"})
+    msp.add_lwpolyline([(8000, 1500), (8200, 1500), (8200, 2500), (8000, 2500)], close=True,
+                       dxfattribs={"layer": "EXIT"})
     msp.add_text("east door", dxfattribs={"layer": "EXIT", "insert": (8100, 2000)})
     msp.add_text("Level 1", dxfattribs={"layer": "A-ANNO", "insert": (100, 100)})
     msp.add_text("scale 1:100", dxfattribs={"layer": "A-ANNO", "insert": (100, 300)})

@@ -1,4 +1,5 @@
-"""A preset named on the command line wins over the file's scheme, limiter, cfl and refine; an explicit --set wins over it."""
+"""A preset named on the command line wins over the file's scheme, limiter, cfl and refine; an explicit --set
+wins over it."""
 
 import json
 from pathlib import Path

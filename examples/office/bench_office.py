@@ -49,7 +49,8 @@ def main(argv=None):
             times.append(t)
             if h == min(args.cells):
                 shape = f"{g.nx} x {g.ny}"
-        print(f"| {scene.domain.plan.name} | {t_import:.2f} | " + " | ".join(f"{t:.2f}" for t in times) + f" | {shape} |")
+        print(f"| {scene.domain.plan.name} | {t_import:.2f} | " + " | ".join(f"{t:.2f}" for t in times)
+              + f" | {shape} |")
 
     if args.schemes:
         print()
@@ -82,7 +83,8 @@ def main(argv=None):
         a = np.array([[np.nan if v is None else v for v in row] for row in rows], dtype=float)
         m, sd = np.nanmean(a, axis=0), np.nanstd(a, axis=0)
         print()
-        print(f"| automaton (ca.cell {s.ca.cell:g} m, {args.ca_runs} seeds) | persons | 50 % (s) | 90 % (s) | 100 % (s) | wall per run (s) |")
+        print(f"| automaton (ca.cell {s.ca.cell:g} m, {args.ca_runs} seeds) | persons | 50 % (s) | 90 % (s) "
+              "| 100 % (s) | wall per run (s) |")
         print("|---|---|---|---|---|---|")
         print(f"| mean +- sd | {m[0]:.0f} | {m[1]:.1f} +- {sd[1]:.1f} | {m[2]:.1f} +- {sd[2]:.1f} | "
               f"{m[3]:.1f} +- {sd[3]:.1f} | {m[4]:.1f} |")

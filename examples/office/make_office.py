@@ -144,7 +144,8 @@ def write_geojson(p, path, table, counter):
         poly("wall", w)
     for a, b in p["glazing"]:
         feats.append({"type": "Feature", "properties": {"layer": "wall"},
-                      "geometry": {"type": "LineString", "coordinates": [[a[0] * MM, a[1] * MM], [b[0] * MM, b[1] * MM]]}})
+                      "geometry": {"type": "LineString",
+                                   "coordinates": [[a[0] * MM, a[1] * MM], [b[0] * MM, b[1] * MM]]}})
     circle = ezdxf.new().modelspace().add_circle((0, 0), 250)
     ring = flat(circle)
     for cx, cy in p["columns"]:
