@@ -807,6 +807,21 @@ def apply_overrides(data: dict, overrides, *, source: str = "<dict>") -> dict:
     return out
 
 
+def read_toml(path) -> dict:
+    """The tables of a TOML file; a missing, unreadable or malformed file is a one-line :class:`SceneError`."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError(source, "", "no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(source, "", f"cannot read the file ({err.__class__.__name__}: {err})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(source, "", f"TOML syntax error: {err}") from None
+
+
 def load_scene(path, *, overrides=()) -> Scene:
     """Read a TOML scene file, apply overrides (``["run.cfl=0.3", ...]``) and validate it.
 
@@ -814,17 +829,7 @@ def load_scene(path, *, overrides=()) -> Scene:
     """
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError(source, "", "no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise SceneError(source, "", f"cannot read the file ({err.__class__.__name__}: {err})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise SceneError(source, "", f"TOML syntax error: {err}") from None
-    data = apply_overrides(data, overrides, source=source)
+    data = apply_overrides(read_toml(path), overrides, source=source)
     scene = parse_scene(data, source=source)
     if scene.domain.map is not None and not scene.domain.map.is_absolute():
         scene = scene.replace(domain__map=(path.parent / scene.domain.map))

@@ -62,7 +62,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .scene import SceneError, apply_overrides, parse_scene
+from .scene import SceneError, apply_overrides, parse_scene, read_toml
 
 __all__ = [
     "MODELS", "MODES", "METRICS", "FIXED_COLUMNS", "Run", "Study", "SweepError", "SweepResult",
@@ -223,18 +223,7 @@ def load_study(path, *, overrides=()) -> Study:
     ``status = error`` row, as ``crowdfv run`` would stop on it.
     """
     path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError(source, "", "no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise SceneError(source, "", f"cannot read the file ({err.__class__.__name__}: {err})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise SceneError(source, "", f"TOML syntax error: {err}") from None
-    return parse_study(data, source=source, base_dir=path.parent, overrides=overrides)
+    return parse_study(read_toml(path), source=str(path), base_dir=path.parent, overrides=overrides)
 
 
 def parse_study(data: dict, *, source: str = "<dict>", base_dir=".", overrides=()) -> Study:
