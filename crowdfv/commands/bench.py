@@ -17,7 +17,8 @@ def add_parser(sub):
                         "longrun: mass drift and rho_max excess over --steps steps (default 10 for step, "
                         "use --steps 10000); perf: per-step costs on the hall against a plain upwind step "
                         "at --sizes; sweep: the sweep engine's wall time with 1 and 2 workers on 16 runs of a few "
-                        "seconds, and its overhead per run (--quick: 4 short runs); run: whole `crowdfv run` processes with outputs on (SCENES, --cell, "
+                        "seconds, and its overhead per run (--quick: 4 short runs); "
+                        "run: whole `crowdfv run` processes with outputs on (SCENES, --cell, "
                         "--output-every, --t-end, --repeat); peer: SCENE in JuPedSim (the bench extra) and in crowdfv "
                         "(--horizon, --radius, --seed)")
     b.add_argument("scenes", nargs="*", metavar="SCENE",
