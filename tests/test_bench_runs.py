@@ -187,6 +187,7 @@ def test_peer_geometry_is_one_polygon_in_shapely():
     assert len(room.interiors) == 1 and math.isclose(shapely.Polygon(room.interiors[0]).area, 1.0)
 
 
+@pytest.mark.slow  # needs the optional bench extra: pip install -e '.[bench]', then python -m pytest -m slow
 def test_a_small_room_empties_in_jupedsim_when_it_is_installed():
     pytest.importorskip("jupedsim", reason="JuPedSim is the optional bench extra (pip install 'crowdfv[bench]')")
     from crowdfv.bench.peer import place_agents, run_jupedsim
