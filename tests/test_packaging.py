@@ -111,7 +111,7 @@ def test_the_readme_commands_in_order_in_one_fresh_venv(tmp_path):
 
     sh(sys.executable, "-m", "venv", venv)
     sh(py, "-m", "pip", "install", "-q", ".")
-    scene = ["run", ROOT / "examples" / "room.toml", "--set", "domain.cell=0.5", "--quiet"]
+    scene = ["run", ROOT / "examples" / "room.toml", "--set", "domain.cell=0.25", "--set", "run.t_end=3", "--quiet"]
     sh(venv / "bin" / "crowdfv", *scene, "--out", tmp_path / "a")
     sh(py, "-m", "pip", "install", "-q", "-e", ".")
     site = Path(sh(py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])").stdout.strip())
@@ -120,7 +120,7 @@ def test_the_readme_commands_in_order_in_one_fresh_venv(tmp_path):
     elsewhere.mkdir()
     sh(venv / "bin" / "crowdfv", *scene, "--out", tmp_path / "b", cwd=elsewhere)
     sh(venv / "bin" / "crowdfv", "validate", "kretz", "--quick", "--out", tmp_path / "k", cwd=elsewhere)
-    sh(py, ROOT / "examples" / "own_the_loop.py", "--cell", "0.5", "--t-end", "2", cwd=elsewhere)
+    sh(py, ROOT / "examples" / "own_the_loop.py", "--cell", "0.25", "--t-end", "2", cwd=elsewhere)
 
 
 def test_the_first_compilation_of_a_kernel_is_announced_once():
