@@ -170,6 +170,16 @@ def test_bench_step_command_runs_on_a_small_hall(capsys):
     assert "ratio crowdfv / naive" in out and "naive (cold active set, SuperLU)" in out
 
 
+def test_bench_step_times_the_naive_solver_it_names():
+    """The naive row really is the cold active set (it once ran the package's solver twice: the
+    solvers were set on the simulation, not on the projector that solves the LCP)."""
+    from crowdfv.bench.step import bench_step
+
+    rows = bench_step(n=60, steps=3, out=lambda *a: None)
+    (_, _, _, _, warm_its), (_, _, _, _, cold_its) = rows
+    assert cold_its > warm_its  # a cold start needs more active-set iterations than a warm one
+
+
 def test_bench_perf_command_at_a_small_size(capsys):
     from crowdfv.bench.perf import bench_perf
 
