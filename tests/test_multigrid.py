@@ -183,27 +183,51 @@ def test_a_row_without_an_equation_is_refused():
         cg.GeometricSA.from_stencil(op.stencil, bad)  # moved
 
 
+@pytest.mark.parametrize("gap", [0, 1, 4])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_moved_spans_are_the_spans_of_the_new_rows(seed):
+def test_runs_hold_every_row_and_skip_every_hole_wider_than_the_gap(seed, gap):
     rng = np.random.default_rng(seed)
     H, W = 40, 50
-    old = np.zeros(H * W, bool)
-    old.reshape(H, W)[1:-1, 1:-1] = rng.uniform(size=(H - 2, W - 2)) < 0.3
-    for _ in range(5):
-        new = old.copy()
-        flip = rng.integers(0, H * W, size=int(rng.integers(1, 200)))
-        new[flip] = ~new[flip]
-        new.reshape(H, W)[[0, -1], :] = False
-        new.reshape(H, W)[:, [0, -1]] = False
-        if seed == 2:
-            new.reshape(H, W)[5:9] = False  # whole frame rows emptied
-        lo, hi = mg.extents(old.astype(float), H, W)
-        mg.update_extents(new.astype(float), W, lo, hi, mg.mask_changes(old, new))
-        ref = mg.extents(new.astype(float), H, W)
-        empty = ref[0] > ref[1]
-        assert np.array_equal(lo > hi, empty)
-        assert np.array_equal(lo[~empty], ref[0][~empty]) and np.array_equal(hi[~empty], ref[1][~empty])
-        old = new
+    rows = np.zeros((H, W), bool)
+    rows[1:-1, 1:-1] = rng.uniform(size=(H - 2, W - 2)) < (0.3, 0.7, 0.95)[seed]
+    if seed == 2:
+        rows[5:9] = False  # whole frame rows empty
+    ptr, lo, hi = mg.runs(rows.ravel().astype(float), H, W, gap)
+    assert ptr[0] == ptr[1] == 0 and ptr[-1] == ptr[-2] == lo.size and np.all(np.diff(ptr) >= 0)
+    for y in range(H):
+        swept = np.zeros(W, bool)
+        for u in range(ptr[y], ptr[y + 1]):
+            assert rows[y, lo[u]] and rows[y, hi[u]] and lo[u] <= hi[u]  # a run starts and ends on a row
+            assert not swept[lo[u]:hi[u] + 1].any()  # runs do not overlap
+            swept[lo[u]:hi[u] + 1] = True
+            inside = rows[y, lo[u]:hi[u] + 1]
+            holes = np.diff(np.flatnonzero(inside)) - 1
+            assert holes.max(initial=0) <= gap  # a hole inside a run is at most gap wide
+            if u > ptr[y]:
+                assert lo[u] - hi[u - 1] - 1 > gap  # and between two runs it is wider
+        assert np.array_equal(rows[y] & swept, rows[y])  # every row is in a run
+
+
+def test_two_queues_on_the_same_frame_rows_solve_as_with_one_span_per_row(monkeypatch):
+    """Skipping the empty floor between two packed zones changes nothing but the work: the runs
+    of RUN_GAP against one run per frame row (the rows' spans, as before runs) give the same
+    solution to round-off, in the same iterations."""
+    op, rng = _floor(6, 60, 120)
+    rows = np.union1d(_blob(op, rng, (30, 15), 14, holes=0.02), _blob(op, rng, (30, 100), 14, holes=0.02))
+    M = op.L[rows][:, rows].tocsr()
+    b = rng.uniform(0.5, 1.0, rows.size)
+    grid = dataclasses.replace(op.stencil, cache=None)
+    solved = {}
+    for gap in (multigrid.RUN_GAP, 10**6):
+        monkeypatch.setattr(multigrid, "RUN_GAP", gap)
+        vc = cg.GeometricSA.from_stencil(grid, rows)
+        runs = vc._geometry.XLO.size
+        x, its = vc.solve(b, None, atol=1e-11)
+        assert np.abs(M @ x - b).max() <= 1e-11
+        solved[gap] = (x, its, runs)
+    (x1, its1, runs1), (x2, its2, runs2) = solved.values()
+    assert runs1 > runs2  # (the narrow gap splits the frame rows that hold both queues)
+    assert its1 == its2 and np.allclose(x1, x2, rtol=1e-12, atol=1e-12 * np.abs(x2).max())
 
 
 def test_a_spent_hierarchy_refuses_to_solve():

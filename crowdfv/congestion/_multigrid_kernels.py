@@ -404,49 +404,40 @@ def _coarse_rows(full, cH, cW):
 
 
 @njit(cache=True)
-def extents(D, H, W):
-    """Per padded row, the first and last position holding a row (``lo > hi`` for none): every
-    level kernel loops over these spans only (a packed zone fills its rows' spans, not its box)."""
-    lo = np.ones(H, np.int64)
-    hi = np.zeros(H, np.int64)
-    for y in range(1, H - 1):
-        _rescan(D, y, W, 1, W - 2, lo, hi)
-    return lo, hi
+def runs(D, H, W, gap):
+    """Per padded row, its runs: the stretches of positions holding a row (``D > 0``) that every
+    level kernel sweeps, and nothing else (a packed zone fills its runs, not its box or its rows'
+    spans: two queues on one frame row are two runs, the empty floor between them is skipped).
 
-
-@njit(cache=True, inline="always")
-def _rescan(D, y, W, start, stop, lo, hi):
-    """Frame row ``y``'s span: the first and last position in ``start .. stop`` holding a row
-    (``lo = 1, hi = 0`` for none)."""
-    first = -1
-    last = -1
-    for x in range(start, stop + 1):
-        if D[y * W + x] > 0.0:
-            if first < 0:
-                first = x
-            last = x
-    if first > 0:
-        lo[y] = first
-        hi[y] = last
-    else:
-        lo[y] = 1
-        hi[y] = 0
-
-
-@njit(cache=True)
-def update_extents(D, W, lo, hi, diff):
-    """:func:`extents` in place after the rows at the positions ``diff`` came or went (``D > 0``:
-    a row): a row that came widens its frame row's span, one that left an end rescans it."""
-    for p in diff:
-        y, x = p // W, p % W
-        if D[p] > 0.0:
-            if lo[y] > hi[y]:
-                lo[y] = hi[y] = x
-            else:
-                lo[y] = min(lo[y], x)
-                hi[y] = max(hi[y], x)
-        elif lo[y] <= x <= hi[y] and (x == lo[y] or x == hi[y]):
-            _rescan(D, y, W, lo[y], hi[y], lo, hi)
+    Returns ``(ptr, lo, hi)``: the runs of padded row ``y`` are ``lo[u] .. hi[u]`` (positions in
+    the row, both included) for ``u`` in ``ptr[y] .. ptr[y + 1] - 1``. Holes of at most ``gap``
+    positions do not end a run (sweeping through them costs less than a new run; a hole has
+    ``D = 0`` and no couplings, so the kernels leave it at 0). The ghost ring holds no run.
+    """
+    ptr = np.zeros(H + 1, np.int64)
+    n = 0
+    for y in range(1, H - 1):  # count
+        last = -gap - 2
+        for x in range(1, W - 1):
+            if D[y * W + x] > 0.0:
+                if x - last - 1 > gap:
+                    n += 1
+                last = x
+        ptr[y + 1] = n
+    ptr[H] = n
+    lo = np.empty(n, np.int64)
+    hi = np.empty(n, np.int64)
+    n = -1
+    for y in range(1, H - 1):  # fill
+        last = -gap - 2
+        for x in range(1, W - 1):
+            if D[y * W + x] > 0.0:
+                if x - last - 1 > gap:
+                    n += 1
+                    lo[n] = x
+                hi[n] = x
+                last = x
+    return ptr, lo, hi
 
 
 @njit(cache=True)
@@ -494,65 +485,69 @@ def _lower_at(E, N, NE, NW, x, p, W, nine):
 
 
 @njit(cache=True, inline="always")
-def _down(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, R, T, nine):
+def _down(k, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, R, T, nine):
     """Level ``k`` of the V-cycle on the way down, in one sweep over its rows.
 
     Row ``y``: a forward Gauss-Seidel sweep from 0; row ``y - 1``: its residual (after a
     sweep from 0 only the couplings to the east and north remain: ``r = -A_upper x``) and
     ``T = D^-1 r``; row ``y - 2``: its share of the coarse right-hand side
-    ``P^T r = P0^T (r - omega A T)``.
+    ``P^T r = P0^T (r - omega A T)``. Each row is swept on its runs (:func:`runs`) only.
     """
     s, h, w = OFF[k], H[k], W[k]
     cs, cw = OFF[k + 1], W[k + 1]
-    lo, hi = XLO[OFFY[k]:OFFY[k + 1]], XHI[OFFY[k]:OFFY[k + 1]]
+    oy = OFFY[k]
     B[cs:cs + H[k + 1] * cw] = 0.0
     for y in range(1, h + 1):
         if y <= h - 2:
             # from 0: the east and northern neighbours are still 0 when row p is swept, so only
             # the west and southern couplings enter (and stale values there are never read)
             base = s + y * w
-            left = 0.0
-            e_left = E[base + lo[y] - 1]
-            for p in range(base + lo[y], base + hi[y] + 1):
-                # (B - S x - e x_west) / d as t - (e / d) x_west: one multiply-add on the
-                # sweep's chain of dependencies, the rest computed beside it
-                acc = B[p] - N[p - w] * X[p - w]
-                if nine:
-                    acc -= NE[p - w - 1] * X[p - w - 1] + NW[p - w + 1] * X[p - w + 1]
-                left = acc * DINV[p] - (e_left * DINV[p]) * left
-                X[p] = left
-                e_left = E[p]
+            for u in range(RPTR[oy + y], RPTR[oy + y + 1]):
+                left = 0.0
+                e_left = E[base + XLO[u] - 1]
+                for p in range(base + XLO[u], base + XHI[u] + 1):
+                    # (B - S x - e x_west) / d as t - (e / d) x_west: one multiply-add on the
+                    # sweep's chain of dependencies, the rest computed beside it
+                    acc = B[p] - N[p - w] * X[p - w]
+                    if nine:
+                        acc -= NE[p - w - 1] * X[p - w - 1] + NW[p - w + 1] * X[p - w + 1]
+                    left = acc * DINV[p] - (e_left * DINV[p]) * left
+                    X[p] = left
+                    e_left = E[p]
         r = y - 1
         if 1 <= r <= h - 2:
             base = s + r * w
-            for p in range(base + lo[r], base + hi[r] + 1):
-                res = -_upper_at(E, N, NE, NW, X, p, w, nine)
-                R[p] = res
-                T[p] = res * DINV[p]
+            for u in range(RPTR[oy + r], RPTR[oy + r + 1]):
+                for p in range(base + XLO[u], base + XHI[u] + 1):
+                    res = -_upper_at(E, N, NE, NW, X, p, w, nine)
+                    R[p] = res
+                    T[p] = res * DINV[p]
         c = y - 2
         if 1 <= c <= h - 2:
             base = s + c * w
-            crow = cs + BY[OFFY[k] + c] * cw
-            block = -1
-            acc = 0.0
-            for x in range(lo[c], hi[c] + 1):  # (summed per block in a register, added once)
-                p = base + x
-                at = D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, w, nine) + _lower_at(E, N, NE, NW, T, p, w, nine)
-                share = R[p] - omega * at
-                bk = BX[OFFX[k] + x]
-                if bk != block:
-                    if block >= 0:
-                        B[crow + block] += acc
-                    block = bk
-                    acc = share
-                else:
-                    acc += share
-            if block >= 0:
-                B[crow + block] += acc
+            crow = cs + BY[oy + c] * cw
+            for u in range(RPTR[oy + c], RPTR[oy + c + 1]):
+                block = -1
+                acc = 0.0
+                for x in range(XLO[u], XHI[u] + 1):  # (summed per block in a register, added once)
+                    p = base + x
+                    at = (D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, w, nine)
+                          + _lower_at(E, N, NE, NW, T, p, w, nine))
+                    share = R[p] - omega * at
+                    bk = BX[OFFX[k] + x]
+                    if bk != block:
+                        if block >= 0:
+                            B[crow + block] += acc
+                        block = bk
+                        acc = share
+                    else:
+                        acc += share
+                if block >= 0:
+                    B[crow + block] += acc
 
 
 @njit(cache=True, inline="always")
-def _up(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, T, nine):
+def _up(k, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, T, nine):
     """Level ``k`` of the V-cycle on the way up, in one sweep over its rows (top to bottom).
 
     Row ``y - 2``: the coarse correction injected, ``T = P0 x_coarse``; row ``y - 1``:
@@ -561,48 +556,56 @@ def _up(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW
     """
     s, h, w = OFF[k], H[k], W[k]
     cs, cw = OFF[k + 1], W[k + 1]
-    lo, hi = XLO[OFFY[k]:OFFY[k + 1]], XHI[OFFY[k]:OFFY[k + 1]]
+    oy = OFFY[k]
     dot = 0.0
     for y in range(h, 0, -1):  # y = h, h-1: only the injection and the correction run
         i = y - 2
         if 1 <= i <= h - 2:
             base = s + i * w
-            crow = cs + BY[OFFY[k] + i] * cw
-            for x in range(lo[i], hi[i] + 1):
-                p = base + x
-                T[p] = X[crow + BX[OFFX[k] + x]] if DINV[p] != 0.0 else 0.0
+            crow = cs + BY[oy + i] * cw
+            for u in range(RPTR[oy + i], RPTR[oy + i + 1]):
+                for x in range(XLO[u], XHI[u] + 1):
+                    p = base + x
+                    T[p] = X[crow + BX[OFFX[k] + x]] if DINV[p] != 0.0 else 0.0
         c = y - 1
         if 1 <= c <= h - 2:
             base = s + c * w
-            for p in range(base + lo[c], base + hi[c] + 1):
-                at = D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, w, nine) + _lower_at(E, N, NE, NW, T, p, w, nine)
-                X[p] += T[p] - omega * DINV[p] * at
+            for u in range(RPTR[oy + c], RPTR[oy + c + 1]):
+                for p in range(base + XLO[u], base + XHI[u] + 1):
+                    at = (D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, w, nine)
+                          + _lower_at(E, N, NE, NW, T, p, w, nine))
+                    X[p] += T[p] - omega * DINV[p] * at
         if y <= h - 2:
             base = s + y * w
-            right = X[base + hi[y] + 1]
-            for p in range(base + hi[y], base + lo[y] - 1, -1):
-                acc = B[p] - E[p - 1] * X[p - 1] - N[p] * X[p + w] - N[p - w] * X[p - w]
-                if nine:
-                    acc -= (NE[p] * X[p + w + 1] + NE[p - w - 1] * X[p - w - 1]
-                            + NW[p] * X[p + w - 1] + NW[p - w + 1] * X[p - w + 1])
-                right = acc * DINV[p] - (E[p] * DINV[p]) * right  # (as in the forward sweep)
-                X[p] = right
-                dot += B[p] * right
+            for u in range(RPTR[oy + y + 1] - 1, RPTR[oy + y] - 1, -1):
+                right = X[base + XHI[u] + 1]
+                for p in range(base + XHI[u], base + XLO[u] - 1, -1):
+                    acc = B[p] - E[p - 1] * X[p - 1] - N[p] * X[p + w] - N[p - w] * X[p - w]
+                    if nine:
+                        acc -= (NE[p] * X[p + w + 1] + NE[p - w - 1] * X[p - w - 1]
+                                + NW[p] * X[p + w - 1] + NW[p - w + 1] * X[p - w + 1])
+                    right = acc * DINV[p] - (E[p] * DINV[p]) * right  # (as in the forward sweep)
+                    X[p] = right
+                    dot += B[p] * right
     return dot
 
 
 @njit(cache=True)
-def _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, X, B, R, T):
+def _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, X, B, R,
+            T):
     """V-cycle on the right-hand side in ``B`` (level 0, 0 off the rows); the result in ``X``.
     Returns ``sum(B x)`` on level 0.
 
-    Positions outside the rows' spans are never written: they stay 0 in every work array.
+    Positions outside the rows' runs are never written: a position that is not a row is only
+    ever read through couplings that are exactly 0.
     """
     for k in range(L - 1):
         if k == 0:  # the floor operator: 5-point
-            _down(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, R, T, False)
+            _down(k, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, R, T,
+                  False)
         else:
-            _down(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, R, T, True)
+            _down(k, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, R, T,
+                  True)
     s = OFF[L - 1]
     m = cpos.size
     dot = 0.0
@@ -614,14 +617,15 @@ def _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE
         dot += B[s + cpos[i]] * acc
     for k in range(L - 2, -1, -1):
         if k == 0:
-            dot = _up(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, T, False)
+            dot = _up(k, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, T,
+                      False)
         else:
-            _up(k, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, T, True)
+            _up(k, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, X, B, T, True)
     return dot
 
 
 @njit(cache=True)
-def vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, pos, r):
+def vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, pos, r):
     """One V-cycle applied to the row vector ``r`` (a new float64 array)."""
     X = np.zeros(OFF[L], D.dtype)
     B = np.zeros(OFF[L], D.dtype)
@@ -629,7 +633,7 @@ def vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE,
     T = np.zeros(OFF[L], D.dtype)
     for i in range(pos.size):
         B[pos[i]] = r[i]
-    _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, X, B, R, T)
+    _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, X, B, R, T)
     out = np.empty(pos.size)
     for i in range(pos.size):
         out[i] = X[pos[i]]
@@ -637,7 +641,7 @@ def vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE,
 
 
 @njit(cache=True)
-def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, pos,
+def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv, pos,
         b, x, atol, maxiter, work):
     """CG on the level-0 operator preconditioned by the V-cycle, in place on the row vector
     ``x``, to ``max|b - A x| <= atol``.
@@ -645,38 +649,39 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW
 
     Two sweeps per iteration besides the V-cycle: ``p = s + beta p`` fused with ``q = A p``
     (one row behind) and ``p . q``; then ``x += alpha p``, ``r -= alpha q`` and ``max|r|``.
-    ``r . s`` comes from the V-cycle's last sweep.
+    ``r . s`` comes from the V-cycle's last sweep. Every sweep runs on the rows' runs only.
 
     ``work``: 7 arrays of at least ``OFF[L]`` zeros, or the ones of the last solve on the same
     frame (kept to save their allocation): a position that is not a row is only ever read
-    through couplings that are exactly 0, and every span position is written before it is
+    through couplings that are exactly 0, and every run position is written before it is
     read, so their old values (finite, from a solve that returned ``its >= 0``) change
-    nothing, except level 0 of the right-hand side ``B``, cleared on the spans here.
+    nothing, except level 0 of the right-hand side ``B``, cleared on the runs here.
     """
     w = W[0]
     h = H[0]
-    lo, hi = XLO[:h], XHI[:h]
     X, B, R, T, xg, pg, qg = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
     for y in range(1, h - 1):
-        for p in range(y * w + lo[y], y * w + hi[y] + 1):
-            B[p] = 0.0
+        for u in range(RPTR[y], RPTR[y + 1]):
+            for p in range(y * w + XLO[u], y * w + XHI[u] + 1):
+                B[p] = 0.0
     for i in range(pos.size):
         xg[pos[i]] = x[i]
         B[pos[i]] = b[i]
     rmax = 0.0
     finite = True
     for y in range(1, h - 1):  # the residual, in B (level 0 of B is the V-cycle's input, never written by it)
-        for p in range(y * w + lo[y], y * w + hi[y] + 1):
-            r = B[p] - (D[p] * xg[p] + _upper_at(E, N, NE, NW, xg, p, w, False)
-                        + _lower_at(E, N, NE, NW, xg, p, w, False))
-            B[p] = r
-            rmax = max(rmax, abs(r))
-            finite &= r == r
+        for u in range(RPTR[y], RPTR[y + 1]):
+            for p in range(y * w + XLO[u], y * w + XHI[u] + 1):
+                r = B[p] - (D[p] * xg[p] + _upper_at(E, N, NE, NW, xg, p, w, False)
+                            + _lower_at(E, N, NE, NW, xg, p, w, False))
+                B[p] = r
+                rmax = max(rmax, abs(r))
+                finite &= r == r
     its = -1
     if finite and rmax < np.inf:
         its = 0
         if rmax > atol:
-            rs = _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv,
+            rs = _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos, cinv,
                          X, B, R, T)
             beta = 0.0
             its = maxiter
@@ -684,33 +689,36 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW
                 pq = 0.0
                 for y in range(1, h):  # p on row y, q = A p on row y - 1
                     if y <= h - 2:
-                        for p in range(y * w + lo[y], y * w + hi[y] + 1):
-                            pg[p] = X[p] + beta * pg[p]
+                        for u in range(RPTR[y], RPTR[y + 1]):
+                            for p in range(y * w + XLO[u], y * w + XHI[u] + 1):
+                                pg[p] = X[p] + beta * pg[p]
                     c = y - 1
                     if c >= 1:
-                        for p in range(c * w + lo[c], c * w + hi[c] + 1):
-                            q = (D[p] * pg[p] + _upper_at(E, N, NE, NW, pg, p, w, False)
-                                 + _lower_at(E, N, NE, NW, pg, p, w, False))
-                            qg[p] = q
-                            pq += pg[p] * q
+                        for u in range(RPTR[c], RPTR[c + 1]):
+                            for p in range(c * w + XLO[u], c * w + XHI[u] + 1):
+                                q = (D[p] * pg[p] + _upper_at(E, N, NE, NW, pg, p, w, False)
+                                     + _lower_at(E, N, NE, NW, pg, p, w, False))
+                                qg[p] = q
+                                pq += pg[p] * q
                 alpha = rs / pq
                 rmax = 0.0
                 finite = alpha == alpha
                 for y in range(1, h - 1):
-                    for p in range(y * w + lo[y], y * w + hi[y] + 1):
-                        xg[p] += alpha * pg[p]
-                        r = B[p] - alpha * qg[p]
-                        B[p] = r
-                        rmax = max(rmax, abs(r))
-                        finite &= r == r
+                    for u in range(RPTR[y], RPTR[y + 1]):
+                        for p in range(y * w + XLO[u], y * w + XHI[u] + 1):
+                            xg[p] += alpha * pg[p]
+                            r = B[p] - alpha * qg[p]
+                            B[p] = r
+                            rmax = max(rmax, abs(r))
+                            finite &= r == r
                 if not finite or rmax == np.inf:
                     its = -1
                     break
                 if rmax <= atol:
                     its = it
                     break
-                rs_new = _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, XLO, XHI, omega, D, DINV, E, N, NE, NW, cpos,
-                                 cinv, X, B, R, T)
+                rs_new = _vcycle(L, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, NE, NW,
+                                 cpos, cinv, X, B, R, T)
                 beta = rs_new / rs
                 rs = rs_new
     for i in range(pos.size):

@@ -15,7 +15,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from . import _multigrid_kernels as mg
 from .problem import GridStencil
 
-__all__ = ["GeometricSA", "AGGREGATE", "SA_OMEGA", "FRAME_MARGIN", "MAX_UPDATES", "MAX_COARSE"]
+__all__ = ["GeometricSA", "AGGREGATE", "SA_OMEGA", "FRAME_MARGIN", "MAX_UPDATES", "MAX_COARSE", "RUN_GAP"]
 
 
 class Frame(NamedTuple):
@@ -63,7 +63,9 @@ class SecondLevel(NamedTuple):
 
 class Geometry(NamedTuple):
     """The first arguments of the V-cycle kernels: ``L`` levels, their offsets ``OFF`` in the flat
-    arrays, frames ``H x W``, block-table offsets and tables, row spans, and the damping ``omega``."""
+    arrays, frames ``H x W``, block-table offsets and tables, the rows' runs (frame row ``y`` of level ``k``:
+    ``XLO[u] .. XHI[u]`` for ``u`` in ``RPTR[OFFY[k] + y] .. RPTR[OFFY[k] + y + 1] - 1``, see
+    :func:`~crowdfv.congestion._multigrid_kernels.runs`), and the damping ``omega``."""
 
     L: int
     OFF: np.ndarray
@@ -73,6 +75,7 @@ class Geometry(NamedTuple):
     OFFX: np.ndarray
     BY: np.ndarray
     BX: np.ndarray
+    RPTR: np.ndarray
     XLO: np.ndarray
     XHI: np.ndarray
     omega: float
@@ -117,6 +120,9 @@ SA_OMEGA = 0.9
 FRAME_MARGIN = 24
 #: incremental updates of a hierarchy before it is built afresh (round-off of the updates)
 MAX_UPDATES = 64
+#: holes of at most this many positions inside a frame row are swept through, not skipped
+#: (:func:`~crowdfv.congestion._multigrid_kernels.runs`)
+RUN_GAP = 4
 #: rows of the coarsest level, solved densely (a 300-row Cholesky cost 2 ms per setup at 10^6 cells)
 MAX_COARSE = 60
 
@@ -243,8 +249,8 @@ class GeometricSA:
 
     def _finish(self, n, coarse_rows, max_coarse, *, moved=None):
         """Levels 1 and up from the level-1 Galerkin product (level 2's moved like level 1's, from
-        :attr:`_second`, and level 0's spans updated, when the hierarchy ``moved``: the frame
-        positions whose rows came or went), the spans, the coarsest inverse."""
+        :attr:`_second`, when the hierarchy ``moved``: the frame positions whose rows came or
+        went), every level's runs (a scan of its frame), the coarsest inverse."""
         frames, tables, off = self._frames, self._tables, self._off
         D, DINV, E, N, NE, NW = self._flat
         sizes = [n]
@@ -289,14 +295,12 @@ class GeometricSA:
         offx = np.concatenate([[0], np.cumsum(Ws)]).astype(np.int64)
         BY = np.concatenate([t[0] for t in tables[:L - 1]] + [np.zeros(1, np.int64)])
         BX = np.concatenate([t[1] for t in tables[:L - 1]] + [np.zeros(1, np.int64)])
-        spans = [None] + [mg.extents(D[off[k]:off[k + 1]], Hs[k], Ws[k]) for k in range(1, L)]
-        if moved is not None:  # level 0's spans: only the frame rows of the rows that came or went
-            spans[0] = tuple(a[:Hs[0]].copy() for a in (self._geometry.XLO, self._geometry.XHI))
-            mg.update_extents(D[:off[1]], Ws[0], *spans[0], moved)
-        else:
-            spans[0] = mg.extents(D[:off[1]], Hs[0], Ws[0])
-        XLO, XHI = (np.concatenate([sp_[i] for sp_ in spans]) for i in range(2))
-        self._geometry = Geometry(L, off[:L + 1].copy(), Hs, Ws, offy, offx, BY, BX, XLO, XHI, SA_OMEGA)
+        parts = [mg.runs(D[off[k]:off[k + 1]], Hs[k], Ws[k], RUN_GAP) for k in range(L)]
+        firsts = np.cumsum([0] + [lo.size for _, lo, _ in parts])
+        RPTR = np.concatenate([ptr[:-1] + first for (ptr, _, _), first in zip(parts, firsts)] + [firsts[-1:]])
+        XLO, XHI = (np.concatenate([part[i] for part in parts]) for i in (1, 2))
+        self._geometry = Geometry(L, off[:L + 1].copy(), Hs, Ws, offy, offx, BY, BX, RPTR.astype(np.int64), XLO,
+                                  XHI, SA_OMEGA)
         s, e = off[L - 1], off[L]
         cpos, dense = mg.coarsest(D[s:e], E[s:e], N[s:e], NE[s:e], NW[s:e], Hs[-1], Ws[-1])
         self._arrays = Operators(D, DINV, E, N, NE, NW, cpos, np.ascontiguousarray(_dense_inverse(dense)))
