@@ -71,8 +71,8 @@ def dilated_rows(seed, rows, j0, j1, i0, i1, width, n_floor):
     """The rows (of the grid map ``rows``, -1 off the operator) of the cells within ``width``
     face steps of ``seed`` (a boolean grid mask true only inside the box ``j0:j1, i0:i1``),
     sorted: :meth:`crowdfv.congestion.operator.CongestionOperator.working_set`'s dilation by the
-    4-neighbour cross, on the box. Rows below ``n_floor`` (the floor's) come in grid order;
-    capped exit rows after them, so the list is sorted at the end only if there are some.
+    4-neighbour cross, on the box. Rows below ``n_floor`` (the floor's) come in grid order, hence
+    sorted; the capped exit rows (all above them) after them, sorted among themselves.
     """
     H, W = j1 - j0, i1 - i0
     a = np.zeros((H, W), np.bool_)
@@ -87,22 +87,28 @@ def dilated_rows(seed, rows, j0, j1, i0, i1, width, n_floor):
                            or (y > 0 and a[y - 1, x]) or (y + 1 < H and a[y + 1, x]))
         a, b = b, a
     n = 0
-    for y in range(H):
-        for x in range(W):
-            if a[y, x] and rows[j0 + y, i0 + x] >= 0:
-                n += 1
-    out = np.empty(n, np.int64)
-    k = 0
-    capped = False
+    n_capped = 0
     for y in range(H):
         for x in range(W):
             r = rows[j0 + y, i0 + x]
             if a[y, x] and r >= 0:
-                out[k] = r
-                k += 1
-                capped |= r >= n_floor
-    if capped:
-        out = np.sort(out)
+                n += 1
+                n_capped += r >= n_floor
+    out = np.empty(n, np.int64)
+    k = 0
+    q = n - n_capped
+    for y in range(H):
+        for x in range(W):
+            r = rows[j0 + y, i0 + x]
+            if a[y, x] and r >= 0:
+                if r < n_floor:
+                    out[k] = r
+                    k += 1
+                else:
+                    out[q] = r
+                    q += 1
+    if n_capped:  # the floor rows are in grid order, hence sorted; the few capped ones after them
+        out[n - n_capped:] = np.sort(out[n - n_capped:])
     return out
 
 
