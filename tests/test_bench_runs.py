@@ -209,3 +209,18 @@ def test_a_small_room_empties_in_jupedsim_when_it_is_installed():
     assert g.doors[0].stage[0] == 5.0
     assert run.everyone_out is not None and (5.0 - xy[:, 0].min()) / 1.3 <= run.everyone_out < 30
     assert run.updates > 0 and run.half_out is not None and run.half_out < run.everyone_out
+
+
+def test_the_yardstick_is_timed_on_the_scenes_own_arrays(monkeypatch):
+    """bench run's yardstick is bench perf's: the upwind step on the simulation's density and
+    velocity (it once timed random data in a fresh process, 2.7 times slower on this machine)."""
+    from crowdfv.bench import perf
+    from crowdfv.simulation import Simulation
+
+    seen = []
+    monkeypatch.setattr(perf, "yardstick_upwind", lambda rho, ux, uy, dt, h: seen.append((rho, ux, uy, dt, h)))
+    sim = Simulation(load_scene(EXAMPLES / "room.toml"))
+    assert perf.yardstick_of_simulation_ms(sim, repeat=3) >= 0
+    assert len(seen) == 4  # one untimed call, then the timed ones
+    assert all(r is sim.rho and a is sim.ux and b is sim.uy and (dt, h) == (sim.dt_stable, sim.grid.h)
+               for r, a, b, dt, h in seen)

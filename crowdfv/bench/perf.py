@@ -12,7 +12,7 @@ from ..simulation import Simulation, single_threaded_blas
 from ..transport import upwind
 from .states import congested_state, hall_scene
 
-__all__ = ["bench_perf", "perf_one", "yardstick_upwind", "yardstick_cpu_ms"]
+__all__ = ["bench_perf", "perf_one", "yardstick_upwind", "yardstick_cpu_ms", "yardstick_of_simulation_ms"]
 
 
 def yardstick_upwind(rho, ux, uy, dt, h):
@@ -43,6 +43,28 @@ def yardstick_cpu_ms(ny, nx, *, repeat=10, seed=0):
     for _ in range(repeat):
         t0 = time.process_time()
         yardstick_upwind(rho, ux, uy, 0.1, 1.0)
+        ts.append(time.process_time() - t0)
+    return 1e3 * float(np.median(ts))
+
+
+def yardstick_of_simulation_ms(sim, *, repeat=10):
+    """Median CPU time (ms) of :func:`yardstick_upwind` on ``sim``'s own density and desired
+    velocity, in this process: the yardstick of ``crowdfv bench perf`` and ``bench run``.
+
+    On the simulation's arrays and in a process that holds the simulation, not on random data in
+    a fresh one: measured on 2026-12-17 at 10^6 cells, :func:`yardstick_cpu_ms` took 58-64 ms in a
+    fresh process, 30 ms once a simulation had been built in it (the allocator then reuses freed
+    memory instead of faulting new pages in), and 23 ms on the simulation's arrays (whose signs
+    are not random). Against the inflated figure every step looks cheap.
+    """
+    def once():
+        yardstick_upwind(sim.rho, sim.ux, sim.uy, sim.dt_stable, sim.grid.h)
+
+    once()
+    ts = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        once()
         ts.append(time.process_time() - t0)
     return 1e3 * float(np.median(ts))
 

@@ -179,6 +179,7 @@ def bench_runs(specs, *, repeat=1, warmup=WARMUP_SECONDS, out=print, progress=No
     """
     import dataclasses
 
+    specs = list(specs)
     rows = []
     warmed = set()
     load0 = os.getloadavg()[0]
@@ -203,23 +204,33 @@ def bench_runs(specs, *, repeat=1, warmup=WARMUP_SECONDS, out=print, progress=No
                     progress(spec, k, wall)
             rows.append(_row(spec, walls, cpus, summary, rss))
     format_table(rows, out=out)
-    out(yardstick_line(rows))
+    out(yardstick_line(rows, specs))
     out(machine_line(load0))
     return rows
 
 
-def yardstick_line(rows):
-    """The yardstick of ``crowdfv bench perf`` (a numpy upwind step) on each row's grid, CPU time, and
-    each row's CPU time per step over it (outputs, fronts, start-up and landing steps included)."""
-    from .perf import yardstick_cpu_ms
+def yardstick_line(rows, specs):
+    """The yardstick of ``crowdfv bench perf`` (a numpy upwind step on the scene's own arrays, CPU
+    time, :func:`~crowdfv.bench.perf.yardstick_of_simulation_ms`) on each row's scene and grid,
+    and each row's CPU time per step over it (outputs, fronts, start-up and landing steps included)."""
+    from ..scene import load_scene
+    from ..simulation import Simulation, single_threaded_blas
+    from .perf import yardstick_of_simulation_ms
 
     parts = []
-    for r in rows:
-        y = yardstick_cpu_ms(r.ny, r.nx)
+    measured = {}
+    for r, spec in zip(rows, specs):
+        key = (str(spec.path), spec.cell, spec.overrides)
+        if key not in measured:
+            with single_threaded_blas():
+                sim = Simulation(load_scene(spec.path, overrides=run_overrides(spec)))
+                measured[key] = yardstick_of_simulation_ms(sim)
+            del sim
+        y = measured[key]
         per_step = 1e3 * r.cpu_seconds / r.steps if r.steps else float("nan")
         parts.append(f"{r.scene} {r.cells:,} cells: {y:.2f} ms, CPU per step {per_step:.2f} ms = "
                      f"{per_step / y:.1f}x" if y > 0 else f"{r.scene}: -")
-    return "yardstick (numpy upwind step, CPU ms): " + "; ".join(parts)
+    return "yardstick (numpy upwind step on the scene's arrays, CPU ms): " + "; ".join(parts)
 
 
 def machine_line(load_before):
