@@ -27,11 +27,17 @@ def yardstick_upwind(rho, ux, uy, dt, h):
     return rho - dt / h * (fx[:, 1:] - fx[:, :-1] + fy[1:, :] - fy[:-1, :])
 
 
+def _median_cpu_ms(f, repeat):
+    return _median_ms(f, repeat, clock=time.process_time)
+
+
 def yardstick_cpu_ms(ny, nx, *, repeat=10, seed=0):
     """Median CPU time (ms) of :func:`yardstick_upwind` on an ``ny x nx`` grid of random data.
 
-    CPU time, not wall time: on a machine shared with other work it moves less. The step is
-    memory-bound numpy; its cost depends on the grid's size, not on the values.
+    CPU time, not wall time: on a machine shared with other work it moves less. Random data in
+    the calling process: an upper bound of the yardstick (random signs and, in a fresh process,
+    new pages for every temporary cost more); :func:`yardstick_of_simulation_ms` is the one the
+    benchmarks quote.
 
     >>> yardstick_cpu_ms(20, 30, repeat=2) >= 0
     True
@@ -39,17 +45,13 @@ def yardstick_cpu_ms(ny, nx, *, repeat=10, seed=0):
     rng = np.random.default_rng(seed)
     rho = rng.uniform(0.0, 1.0, (ny, nx))
     ux, uy = rng.uniform(-1.0, 1.0, (ny, nx + 1)), rng.uniform(-1.0, 1.0, (ny + 1, nx))
-    ts = []
-    for _ in range(repeat):
-        t0 = time.process_time()
-        yardstick_upwind(rho, ux, uy, 0.1, 1.0)
-        ts.append(time.process_time() - t0)
-    return 1e3 * float(np.median(ts))
+    return _median_cpu_ms(lambda: yardstick_upwind(rho, ux, uy, 0.1, 1.0), repeat)
 
 
 def yardstick_of_simulation_ms(sim, *, repeat=10):
     """Median CPU time (ms) of :func:`yardstick_upwind` on ``sim``'s own density and desired
-    velocity, in this process: the yardstick of ``crowdfv bench perf`` and ``bench run``.
+    velocity, in this process: the yardstick of ``crowdfv bench run`` (``bench perf`` times the
+    same step on the same arrays in wall time).
 
     On the simulation's arrays and in a process that holds the simulation, not on random data in
     a fresh one: measured on 2026-12-17 at 10^6 cells, :func:`yardstick_cpu_ms` took 58-64 ms in a
@@ -61,20 +63,15 @@ def yardstick_of_simulation_ms(sim, *, repeat=10):
         yardstick_upwind(sim.rho, sim.ux, sim.uy, sim.dt_stable, sim.grid.h)
 
     once()
-    ts = []
-    for _ in range(repeat):
-        t0 = time.process_time()
-        once()
-        ts.append(time.process_time() - t0)
-    return 1e3 * float(np.median(ts))
+    return _median_cpu_ms(once, repeat)
 
 
-def _median_ms(f, repeat):
+def _median_ms(f, repeat, *, clock=time.perf_counter):
     ts = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         f()
-        ts.append(time.perf_counter() - t0)
+        ts.append(clock() - t0)
     return 1e3 * float(np.median(ts))
 
 

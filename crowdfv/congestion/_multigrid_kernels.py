@@ -415,28 +415,21 @@ def runs(D, H, W, gap):
     ``D = 0`` and no couplings, so the kernels leave it at 0). The ghost ring holds no run.
     """
     ptr = np.zeros(H + 1, np.int64)
+    lo = np.empty(H * (W // 2 + 1), np.int64)  # (at most one run per two positions of a frame row)
+    hi = np.empty_like(lo)
     n = 0
-    for y in range(1, H - 1):  # count
+    for y in range(1, H - 1):
         last = -gap - 2
         for x in range(1, W - 1):
             if D[y * W + x] > 0.0:
                 if x - last - 1 > gap:
+                    lo[n] = x
                     n += 1
+                hi[n - 1] = x
                 last = x
         ptr[y + 1] = n
     ptr[H] = n
-    lo = np.empty(n, np.int64)
-    hi = np.empty(n, np.int64)
-    n = -1
-    for y in range(1, H - 1):  # fill
-        last = -gap - 2
-        for x in range(1, W - 1):
-            if D[y * W + x] > 0.0:
-                if x - last - 1 > gap:
-                    n += 1
-                    lo[n] = x
-                hi[n] = x
-                last = x
+    lo, hi = lo[:n].copy(), hi[:n].copy()
     return ptr, lo, hi
 
 
