@@ -114,7 +114,7 @@ from crowdfv.measure import Measurements, crossing
 from crowdfv.scene import Scene, SceneError
 
 from crowdfv import __version__
-from crowdfv.output import TABLE, atomic_open, write_json, write_npz, write_table
+from crowdfv.output import TABLE, write_json, write_npz, write_table
 
 from .ca_scenario import CAScenario, opened_exits, uses_scenario
 
@@ -136,6 +136,7 @@ __all__ = [
     "TIMESERIES_COLUMNS",
     "EVACUATION_FRACTIONS",
     "TRAJECTORY_NAME",
+    "TrajectoryStream",
     "write_trajectories",
 ]
 
@@ -143,6 +144,8 @@ __all__ = [
 TIMESERIES_COLUMNS = ("t", "inside", "evacuated", "congested_area", "max_density")
 #: The trajectories of every step, in the text format of PedPy's ``load_trajectory_from_txt``
 TRAJECTORY_NAME = "trajectories.txt"
+#: lines of ``trajectories.txt`` buffered before a chunk is written (:class:`TrajectoryStream`; about 4 MB of text)
+TRAJECTORY_CHUNK_LINES = 100_000
 #: Evacuated fractions whose first times are reported, keyed as in the continuum's ``summary.json``.
 EVACUATION_FRACTIONS = {"50%": 0.5, "90%": 0.9, "99%": 0.99, "100%": 1.0}
 #: Column names of the same times in ``ensemble_times.csv``.
@@ -977,7 +980,8 @@ def _thresholds(n0, tolerance):
 
 
 def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: bool = False,
-           initial=None, keep_frames: bool = True, handlers=()) -> CAResult:
+           initial=None, keep_frames: bool = True, handlers=(),
+           trajectory_lines: int = TRAJECTORY_CHUNK_LINES) -> CAResult:
     """Run the automaton from ``t = 0`` to ``run.t_end`` and write its outputs.
 
     Parameters
@@ -987,7 +991,10 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
         When given, ``timeseries.csv``, ``summary.json`` and ``agents.npz``
         are written there (atomically, at the end of the run; on
         ``KeyboardInterrupt`` the rows so far are written, with
-        ``"interrupted": true`` in the summary, and the interrupt re-raised).
+        ``"interrupted": true`` in the summary, and the interrupt re-raised),
+        and ``trajectories.txt`` as the run goes (:class:`TrajectoryStream`:
+        a chunk of frames at a time, flushed; closed with the frames of
+        every step taken when the run ends, is interrupted or fails).
     seed : int, optional
         Overrides ``ca.seed`` (the summary's parameters show the seed used).
     progress : bool
@@ -1003,6 +1010,9 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
         ``timeseries.csv`` columns plus ``step``; ``row["t"]`` is the row's
         time, ``sim`` the :class:`CASimulation`), ``finish(sim, summary)``
         after the last one.
+    trajectory_lines : int
+        Lines of ``trajectories.txt`` buffered before they are written (a chunk of
+        :class:`TrajectoryStream`).
 
     Returns
     -------
@@ -1037,7 +1047,6 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
     measure_cols = sim.measure.columns if sim.measure is not None else ()
     columns = TIMESERIES_COLUMNS + (scn.columns if scn is not None else ()) + measure_cols
     prev = {"t": 0.0, "crossed": sim.line_crossed}
-    traj = [] if out_dir is not None else None  # (step, ids, flat cells) of every step
 
     def record(k):
         row = (out_times[k], sim.inside, sim.evacuated, sim.congested_area(), sim.max_density())
@@ -1064,33 +1073,41 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
         while pending and sim.evacuated >= pending[0][1]:
             times[pending.pop(0)[0]] = step_no * sim.dt
 
-    for h in handlers:
-        h.start(sim)
-    reached(0)
-    record_due()
-    if traj is not None:
-        traj.append((0, *sim.trajectory_frame()))
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=n_end, unit="step", desc="ca", leave=False, delay=2.0, disable=None)
-    interrupted = False
+    traj = None  # every step's frame, streamed to the file a chunk at a time
+    if out_dir is not None:
+        traj = TrajectoryStream(Path(out_dir) / TRAJECTORY_NAME, grid=sim.grid, dt=sim.dt,
+                                chunk_lines=trajectory_lines)
     try:
-        while sim.steps < n_end and sim.inside > 0:
-            sim.step()
-            if traj is not None:
-                traj.append((sim.steps, *sim.trajectory_frame()))
+        if traj is not None:
+            traj.add(0, *sim.trajectory_frame())
+        for h in handlers:
+            h.start(sim)
+        reached(0)
+        record_due()
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n_end, unit="step", desc="ca", leave=False, delay=2.0, disable=None)
+        interrupted = False
+        try:
+            while sim.steps < n_end and sim.inside > 0:
+                sim.step()
+                if traj is not None:
+                    traj.add(sim.steps, *sim.trajectory_frame())
+                if bar is not None:
+                    bar.update(1)
+                if pending:
+                    reached(sim.steps)
+                record_due()
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
             if bar is not None:
-                bar.update(1)
-            if pending:
-                reached(sim.steps)
-            record_due()
-    except KeyboardInterrupt:
-        interrupted = True
+                bar.close()
     finally:
-        if bar is not None:
-            bar.close()
+        if traj is not None:  # the frames of the steps taken, also when a step or a handler failed
+            traj.close()
     if not interrupted:
         while next_out < len(out_times):  # everybody has left: the empty state at the remaining output times
             record(next_out)
@@ -1149,7 +1166,6 @@ def run_ca(scene: Scene, *, out_dir=None, seed: int | None = None, progress: boo
     if out_dir is not None:
         extra = {} if scn is None else {"population": scn.population_of_id, "population_names": np.array(scn.names)}
         result.out_dir = write_ca_outputs(out_dir, rows, frames, summary, cell=sim.h, columns=columns, **extra)
-        write_trajectories(Path(out_dir) / TRAJECTORY_NAME, traj, sim)
     if keep_frames:
         result.frames = frames
     if interrupted:
@@ -1177,28 +1193,110 @@ def write_ca_outputs(out_dir, rows, frames, summary, *, cell, columns=TIMESERIES
     return out_dir
 
 
-def write_trajectories(path, frames, sim):
-    """Write the trajectories of every step as PedPy's text format (atomically).
+class TrajectoryStream:
+    """``trajectories.txt`` written as the run goes, in PedPy's text format, one chunk of frames at a time.
 
-    ``frames``: ``(step, ids, flat cells)`` per step (frame = step, from 0); the
-    positions are cell centres in metres. The header gives the frame rate
-    ``1 / dt`` and the unit, as :func:`pedpy.load_trajectory_from_txt` reads
-    them; the columns are ``id frame x y``. A person who steps into an exit
-    is written at the exit cell in that step's frame, and not after.
+    The header (the frame rate ``1 / dt`` and the unit, as :func:`pedpy.load_trajectory_from_txt`
+    reads them) is written and flushed when the stream opens; :meth:`add` buffers one frame
+    (frame = step, from 0), and once ``chunk_lines`` lines are buffered they are written and
+    flushed, so a killed run leaves a file that PedPy reads, holding every frame up to its last
+    chunk, and memory holds at most one chunk. Within a chunk the lines are sorted by person and
+    frame (``id frame x y``; positions are cell centres in metres): a run of at most
+    ``chunk_lines`` lines writes one chunk, the file of a whole run sorted that way; a longer one
+    repeats the persons once per chunk. A person who steps into an exit is written at the exit
+    cell in that step's frame, and not after.
+
+    Parameters
+    ----------
+    path : str or Path
+        Opened for writing (an older file is replaced from the start).
+    grid : crowdfv.grid.Grid
+        The automaton's lattice (``x0``, ``y0``, ``h``, ``nx``).
+    dt : float
+        The automaton's step (s).
+    chunk_lines : int
+        Lines buffered before they are written.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib, types
+    >>> g = types.SimpleNamespace(x0=0.0, y0=0.0, h=0.4, nx=5)
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     p = pathlib.Path(d) / "t.txt"
+    ...     with TrajectoryStream(p, grid=g, dt=0.32, chunk_lines=2) as s:
+    ...         s.add(0, np.array([1, 0]), np.array([6, 0]))
+    ...         s.add(1, np.array([1, 0]), np.array([7, 1]))
+    ...         s.add(2, np.array([1]), np.array([8]))
+    ...     print(p.read_text().split("\\n", 1)[1], end="")
+    # framerate: 3.125
+    # id frame x/m y/m
+    0 0 0.200000 0.200000
+    1 0 0.600000 0.600000
+    0 1 0.600000 0.200000
+    1 1 1.000000 0.600000
+    1 2 1.400000 0.600000
     """
-    g = sim.grid
-    steps = np.concatenate([np.full(len(ids), k, dtype=np.int64) for k, ids, _ in frames])
-    ids = np.concatenate([ids for _, ids, _ in frames]).astype(np.int64)
-    cells = np.concatenate([c for _, _, c in frames])
-    j, i = np.divmod(cells, g.nx)
-    x, y = g.x0 + (i + 0.5) * g.h, g.y0 + (j + 0.5) * g.h
-    order = np.lexsort((steps, ids))
-    with atomic_open(path) as fh:
-        fh.write(f"# crowdfv {__version__}: the floor-field automaton, one frame per step (cell centres)\n"
-                 f"# framerate: {1.0 / sim.dt!r}\n"
-                 "# id frame x/m y/m\n")
-        np.savetxt(fh, np.column_stack([ids[order], steps[order], x[order], y[order]]),
+
+    def __init__(self, path, *, grid, dt, chunk_lines=TRAJECTORY_CHUNK_LINES):
+        self.path = Path(path)
+        self._grid = grid
+        self._chunk_lines = int(chunk_lines)
+        self._frames = []
+        self._lines = 0
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.path, "w", encoding="utf-8", newline="\n")
+        self._fh.write(f"# crowdfv {__version__}: the floor-field automaton, one frame per step (cell centres)\n"
+                       f"# framerate: {1.0 / dt!r}\n"
+                       "# id frame x/m y/m\n")
+        self._fh.flush()
+
+    def add(self, step, ids, cells):
+        """Buffer frame ``step``: the persons ``ids`` at the flat lattice cells ``cells`` (copied)."""
+        self._frames.append((int(step), np.array(ids, dtype=np.int64), np.array(cells)))
+        self._lines += len(ids)
+        if self._lines >= self._chunk_lines:
+            self.flush()
+
+    def flush(self):
+        """Write the buffered frames (sorted by person, then frame) and flush the file."""
+        if not self._frames:
+            return
+        g = self._grid
+        frames, self._frames, self._lines = self._frames, [], 0
+        steps = np.concatenate([np.full(len(ids), k, dtype=np.int64) for k, ids, _ in frames])
+        ids = np.concatenate([ids for _, ids, _ in frames])
+        cells = np.concatenate([c for _, _, c in frames])
+        j, i = np.divmod(cells, g.nx)
+        x, y = g.x0 + (i + 0.5) * g.h, g.y0 + (j + 0.5) * g.h
+        order = np.lexsort((steps, ids))
+        np.savetxt(self._fh, np.column_stack([ids[order], steps[order], x[order], y[order]]),
                    fmt=("%d", "%d", "%.6f", "%.6f"))
+        self._fh.flush()
+
+    def close(self):
+        """Write what is buffered and close the file (again: nothing)."""
+        if self._fh is not None:
+            try:
+                self.flush()
+            finally:
+                self._fh.close()
+                self._fh = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def write_trajectories(path, frames, sim):
+    """Write the trajectories of a whole run as PedPy's text format (:class:`TrajectoryStream`).
+
+    ``frames``: ``(step, ids, flat cells)`` per step (frame = step, from 0).
+    """
+    with TrajectoryStream(path, grid=sim.grid, dt=sim.dt) as stream:
+        for frame in frames:
+            stream.add(*frame)
 
 
 def _ensemble_run(task):

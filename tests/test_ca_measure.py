@@ -144,3 +144,111 @@ def test_the_automaton_counts_lines_in_a_scene_with_populations(tmp_path):
     assert list(rows[0])[-3:] == ["evacuated_late", "flow_mid", "crossed_mid"]
     assert r.n0 > 0 and float(rows[-1]["crossed_mid"]) == float(rows[-1]["evacuated_late"]) == r.n0
     assert r.measures["crossed_mid"][-1] == r.n0
+
+
+def _old_file(frames, sim):
+    """``trajectories.txt`` as the automaton wrote it at the end of a run, before it streamed (the reference)."""
+    import io
+
+    from crowdfv import __version__
+
+    g = sim.grid
+    steps = np.concatenate([np.full(len(ids), k, dtype=np.int64) for k, ids, _ in frames])
+    ids = np.concatenate([ids for _, ids, _ in frames]).astype(np.int64)
+    cells = np.concatenate([c for _, _, c in frames])
+    j, i = np.divmod(cells, g.nx)
+    x, y = g.x0 + (i + 0.5) * g.h, g.y0 + (j + 0.5) * g.h
+    order = np.lexsort((steps, ids))
+    fh = io.StringIO()
+    fh.write(f"# crowdfv {__version__}: the floor-field automaton, one frame per step (cell centres)\n"
+             f"# framerate: {1.0 / sim.dt!r}\n"
+             "# id frame x/m y/m\n")
+    np.savetxt(fh, np.column_stack([ids[order], steps[order], x[order], y[order]]), fmt=("%d", "%d", "%.6f", "%.6f"))
+    return fh.getvalue()
+
+
+def _frames_of_a_run(scene):
+    """Every step's ``(step, ids, cells)`` of the automaton on ``scene``, stepped as :func:`run_ca` steps it."""
+    sim = CASimulation(scene)
+    frames = [(0, *sim.trajectory_frame())]
+    n_end = sim.last_step_at(scene.run.t_end)
+    while sim.steps < n_end and sim.inside > 0:
+        sim.step()
+        frames.append((sim.steps, *sim.trajectory_frame()))
+    return sim, frames
+
+
+def test_the_streamed_trajectories_are_the_whole_runs_file(tmp_path):
+    scene = corridor([[4.1, 0], [4.1, 2]])
+    sim, frames = _frames_of_a_run(scene)
+    want = _old_file(frames, sim)
+    run_ca(scene, out_dir=tmp_path)
+    assert (tmp_path / TRAJECTORY_NAME).read_text() == want  # one chunk: the file the whole run wrote at its end
+    # in chunks of a few frames: the same header, the same lines; within a chunk by person, then frame
+    from baselines.ca import TrajectoryStream
+
+    path = tmp_path / "chunked.txt"
+    with TrajectoryStream(path, grid=sim.grid, dt=sim.dt, chunk_lines=100) as s:
+        for f in frames:
+            s.add(*f)
+    got, ref = path.read_text().splitlines(), want.splitlines()
+    assert got[:3] == ref[:3] and got != ref and sorted(got[3:]) == sorted(ref[3:])
+    traj = pedpy.load_trajectory_from_txt(trajectory_file=path)
+    whole = pedpy.load_trajectory_from_txt(trajectory_file=tmp_path / TRAJECTORY_NAME)
+    a = traj.data.sort_values(["id", "frame"]).reset_index(drop=True)
+    b = whole.data.sort_values(["id", "frame"]).reset_index(drop=True)
+    assert a[["id", "frame", "x", "y"]].equals(b[["id", "frame", "x", "y"]])
+    # each person's lines come in frame order, so PedPy counts the line as on the whole run's file
+    mline = pedpy.MeasurementLine([(4.1, 0), (4.1, 2)])
+    assert pedpy.compute_n_t(traj_data=traj, measurement_line=mline)[0].equals(
+        pedpy.compute_n_t(traj_data=whole, measurement_line=mline)[0])
+
+
+class _Fail:
+    """A handler that fails at its ``at``-th output row (a run that dies half-way)."""
+
+    def __init__(self, at):
+        self.at, self.rows = at, 0
+
+    def start(self, sim):
+        pass
+
+    def output(self, sim, row):
+        self.rows += 1
+        if self.rows == self.at:
+            raise RuntimeError("killed")
+
+    def finish(self, sim, summary):
+        pass
+
+
+def test_a_run_that_dies_leaves_the_trajectories_of_its_steps(tmp_path):
+    scene = corridor([[4.1, 0], [4.1, 2]])
+    sim, frames = _frames_of_a_run(scene)
+    seen = []
+
+    class Watch(_Fail):
+        def output(self, sim, row):
+            # what a kill at this moment would leave: the header, then whole chunks of frames
+            text = (tmp_path / TRAJECTORY_NAME).read_text()
+            seen.append((sim.steps, text))
+            super().output(sim, row)
+
+    with pytest.raises(RuntimeError, match="killed"):
+        run_ca(scene, out_dir=tmp_path, handlers=[Watch(at=12)], trajectory_lines=50)
+    # while the run went, the file on disk held every frame up to its last chunk, and PedPy read it
+    later = [(k, t) for k, t in seen if len(t.splitlines()) > 3]
+    assert len(later) >= 3 and len({t for _, t in later}) >= 3  # the file grew, chunk by chunk
+    for k, text in later:
+        lines = text.splitlines()
+        fr = np.array([int(line.split()[1]) for line in lines[3:]])
+        last = fr.max()
+        assert last <= k and len(lines) - 3 == sum(len(ids) for s, ids, _ in frames if s <= last)
+        assert sorted(lines[3:]) == sorted(_old_file(frames[:last + 1], sim).splitlines()[3:])
+    path = tmp_path / "partial.txt"
+    path.write_text(later[-1][1])
+    assert pedpy.load_trajectory_from_txt(trajectory_file=path).data["frame"].max() == last
+    # after the failure, the file holds every step taken, and is closed
+    text = (tmp_path / TRAJECTORY_NAME).read_text()
+    steps = seen[-1][0]
+    assert sorted(text.splitlines()[3:]) == sorted(_old_file(frames[:steps + 1], sim).splitlines()[3:])
