@@ -30,7 +30,7 @@ Examples
 
 from __future__ import annotations
 
-import math
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,10 +49,11 @@ def contours(field, level, *, x0, y0, h, smoothing=1.0, solid=None, memo=None):
     the outside of the box are walls: a contour meets them at their faces
     (see the module docstring).
 
-    ``memo``: a dict that belongs to this ``solid`` (:attr:`crowdfv.grid.Grid.memo`). Given,
-    the arrays that depend on the walls alone are kept in it, and the smoothing runs only on
-    the bounding box of the floor cells where ``field`` is not 0, plus a margin: the same
-    contours, to the last bit, as smoothing the whole grid (:func:`_contours_on_box`).
+    ``memo``: a dict that belongs to this ``solid`` (:attr:`crowdfv.grid.Grid.memo`). Given
+    (and ``level >= 0``), the arrays that depend on the walls alone are kept in it, the smoothing
+    runs only on the bounding box of the cells where ``field`` is not 0, plus a margin, and
+    marching squares only on the box of the cells above the level: the same contours, to the
+    last bit, as on the whole grid (:func:`_contours_on_box`).
 
     >>> f = np.zeros((3, 6)); f[:, :2] = 1.0                 # the left 2 columns above the level
     >>> solid = np.zeros((3, 6), bool); solid[:, 3] = True   # a wall in column 3
@@ -65,8 +66,11 @@ def contours(field, level, *, x0, y0, h, smoothing=1.0, solid=None, memo=None):
 
     lvl = float(level)
     f = np.asarray(field, dtype=float)
-    if memo is not None and smoothing > 0:
-        return _contours_on_box(f, lvl, x0=x0, y0=y0, h=h, smoothing=smoothing, solid=solid, memo=memo)
+    if memo is not None and smoothing > 0 and lvl >= 0:
+        box = _box(f != 0)
+        return _contours_on_box(None if box is None else f[box], lvl, shape=f.shape, box=box, x0=x0, y0=y0, h=h,
+                                smoothing=smoothing, floor=None if solid is None else ~np.asarray(solid, dtype=bool),
+                                memo=memo)
     floor = np.ones(f.shape, dtype=bool) if solid is None else ~np.asarray(solid, dtype=bool)
     floor = np.pad(floor, 1, mode="constant", constant_values=False)   # the box's outside is a wall
     f = np.where(floor, np.pad(f, 1, mode="constant", constant_values=0.0), 0.0)
@@ -87,32 +91,105 @@ def contours(field, level, *, x0, y0, h, smoothing=1.0, solid=None, memo=None):
 _TRUNCATE = 4.0
 
 
-def _walls_only(shape, solid, smoothing, level, memo):
-    """``(floor, weight, empty)`` on the padded box: the floor mask, the smoothed floor and the field of an
-    empty floor."""
+@dataclass(frozen=True, eq=False)
+class _Walls:
+    """What :func:`_contours_on_box` keeps per grid, smoothing and level (in :attr:`crowdfv.grid.Grid.memo`).
+
+    All on the padded box (one solid cell around the grid) unless said. ``floor``: the floor
+    mask, ``wall`` its complement; ``weight``: the smoothed floor (1 where that is 0, the
+    normalisation's divisor); ``ring``: the flat indices, increasing, of the solid cells with a
+    floor cell among their 4 neighbours (the only solid cells whose value depends on the field),
+    ``near``: their 4 neighbours' flat indices (``(k, 4)``, the cell itself where a neighbour is
+    outside the box), ``near_floor``: which of them are floor; ``values``, ``above`` (padded) and
+    ``cells`` (the grid's shape): scratch buffers, so that an output allocates no array of the
+    grid's size. These are shared by the levels of one grid and smoothing. Per level: ``work``,
+    the field of an empty floor (:func:`_wall_values` of zeros), a buffer that each call fills on
+    its box and restores before it returns, and ``ring_value``, the ring's value there.
+    """
+
+    floor: np.ndarray
+    wall: np.ndarray
+    weight: np.ndarray
+    ring: np.ndarray
+    near: np.ndarray
+    near_floor: np.ndarray
+    values: np.ndarray
+    above: np.ndarray
+    cells: np.ndarray
+    work: np.ndarray
+    ring_value: float
+
+
+def _walls_only(shape, floor, smoothing, level, memo):
+    """The :class:`_Walls` of a grid of ``shape`` with this ``floor`` (None: all), computed once (kept in ``memo``).
+
+    One entry per level; an entry of the same grid and smoothing at another level lends it its
+    arrays that do not depend on the level.
+    """
     from scipy.ndimage import gaussian_filter  # deferred: slow to import, and only front tracking needs it
 
     key = ("fronts.walls", tuple(shape), float(smoothing), float(level))
-    if key not in memo:
-        floor = np.ones(shape, dtype=bool) if solid is None else ~np.asarray(solid, dtype=bool)
+    if key in memo:
+        return memo[key]
+    other = next((v for k, v in memo.items() if k[:3] == key[:3]), None)
+    if other is None:
+        floor = np.ones(shape, dtype=bool) if floor is None else np.asarray(floor, dtype=bool)
         floor = np.pad(floor, 1, mode="constant", constant_values=False)
         weight = gaussian_filter(floor.astype(float), sigma=smoothing, mode="constant", truncate=_TRUNCATE)
-        empty = _wall_values(np.zeros(floor.shape), floor, level)
-        for a in (floor, weight, empty):
+        weight = np.where(weight > 0, weight, 1.0)
+        ny, nx = floor.shape
+        near_any = np.zeros(floor.shape, dtype=bool)
+        near_any[1:, :] |= floor[:-1, :]
+        near_any[:-1, :] |= floor[1:, :]
+        near_any[:, 1:] |= floor[:, :-1]
+        near_any[:, :-1] |= floor[:, 1:]
+        ring = np.flatnonzero(~floor & near_any)
+        rj, ri = np.divmod(ring, nx)
+        nj = np.stack([rj - 1, rj + 1, rj, rj], axis=1)
+        ni = np.stack([ri, ri, ri - 1, ri + 1], axis=1)
+        inside = (nj >= 0) & (nj < ny) & (ni >= 0) & (ni < nx)
+        near = np.where(inside, nj * nx + ni, ring[:, None])
+        near_floor = inside & floor.ravel()[near]
+        for a in (floor, weight, ring, near, near_floor):
             a.flags.writeable = False
-        memo[key] = (floor, weight, empty)
+        other = _Walls(floor=floor, wall=~floor, weight=weight, ring=ring, near=near, near_floor=near_floor,
+                       values=np.zeros(floor.shape), above=np.zeros(floor.shape, dtype=bool),
+                       cells=np.zeros(tuple(shape), dtype=bool), work=None, ring_value=0.0)
+    work = _wall_values(np.zeros(other.floor.shape), other.floor, level)
+    value = float(work.ravel()[other.ring[0]]) if other.ring.size else float(level)
+    memo[key] = dataclasses.replace(other, work=work, ring_value=value)
     return memo[key]
 
 
-def _contours_on_box(f, lvl, *, x0, y0, h, smoothing, solid, memo):
-    """:func:`contours` with the smoothing on the field's bounding box only; the same contours bit for bit.
+def _box(active):
+    """``(rows, cols)`` slices of the bounding box of the True cells of ``active``, or None."""
+    rows = np.flatnonzero(active.any(axis=1))
+    if not rows.size:
+        return None
+    cols = np.flatnonzero(active.any(axis=0))
+    return slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1)
+
+
+def _contours_on_box(f, lvl, *, shape, box, x0, y0, h, smoothing, floor, memo):
+    """:func:`contours` on the field's bounding box only; the same contours, to the last bit, as on the whole grid.
+
+    ``f``: the field's values on ``box`` (a pair of slices of the grid of ``shape``, or None for a
+    field that is 0 everywhere), the field being 0 outside it; ``lvl >= 0``; ``floor``: the
+    grid's floor cells (None: all; the others are solid).
 
     The field is 0 outside the box ``B`` of its nonzero floor cells. The smoothed field
     (a convolution with zero padding) is then exactly 0 beyond one kernel radius ``r`` of
     ``B``, and the wall values (which read the 4 neighbours) differ from those of an empty
     floor only within ``r + 1``. So ``B`` grown by ``r + 3`` is smoothed with the same
-    zero padding (the same sums, in the same order, as on the whole box), and its interior
-    (one cell in, except at the box's edge) replaces the empty floor's field there.
+    zero padding (the same sums, in the same order, as on the whole box), its floor cells (one
+    cell in, except at the box's edge) are written into the empty floor's field, and the walls
+    next to the floor take their values from their neighbours (:func:`_wall_values`, on those
+    cells only). Marching squares then runs on the bounding box of the cells above the level,
+    grown by one (no other square has a corner above it: an empty floor's field is below every
+    level >= 0, so the squares outside give no segment, and the squares inside are visited in
+    the same order). Its vertices are recomputed on the whole box's indices, with the formula of
+    :func:`skimage.measure.find_contours` (``c0 + (level - a) / (b - a)`` along the cell edge
+    from ``a`` at ``c0`` to ``b``), so they are those of the whole box to the last bit.
 
     >>> f = np.zeros((40, 50)); f[10:15, 20:26] = 3.0; f[12, 22] = 5.0
     >>> solid = np.zeros(f.shape, bool); solid[:, 30] = True; solid[25:, :] = True
@@ -124,33 +201,132 @@ def _contours_on_box(f, lvl, *, x0, y0, h, smoothing, solid, memo):
     from scipy.ndimage import gaussian_filter  # deferred: slow to import, and only front tracking needs it
     from skimage.measure import find_contours  # deferred: scikit-image is slow to import (fronts only)
 
-    floor, weight, empty = _walls_only(f.shape, solid, smoothing, lvl, memo)
-    active = f != 0 if solid is None else (f != 0) & ~np.asarray(solid, dtype=bool)
-    rows = np.flatnonzero(active.any(axis=1))
-    out = empty
-    if rows.size:
-        cols = np.flatnonzero(active.any(axis=0))
-        m = int(_TRUNCATE * float(smoothing) + 0.5) + 3  # scipy's kernel radius, plus 3 (see above)
-        N = floor.shape
-        # the grown box in padded indices (field row j is padded row j + 1), clipped to the padded box
-        a0, a1 = max(rows[0] + 1 - m, 0), min(rows[-1] + 2 + m, N[0])
-        b0, b1 = max(cols[0] + 1 - m, 0), min(cols[-1] + 2 + m, N[1])
-        sub = np.zeros((a1 - a0, b1 - b0))
-        r0, r1 = max(a0 - 1, 0), min(a1 - 1, f.shape[0])
-        c0, c1 = max(b0 - 1, 0), min(b1 - 1, f.shape[1])
-        sub[r0 + 1 - a0:r1 + 1 - a0, c0 + 1 - b0:c1 + 1 - b0] = f[r0:r1, c0:c1]
-        fl, w = floor[a0:a1, b0:b1], weight[a0:a1, b0:b1]
-        sub = np.where(fl, sub, 0.0)
-        sub = gaussian_filter(sub, sigma=smoothing, mode="constant", truncate=_TRUNCATE)
-        sub = _wall_values(np.where(fl, sub / np.where(w > 0, w, 1.0), 0.0), fl, lvl)
-        i0, j0 = (1 if a0 > 0 else 0), (1 if b0 > 0 else 0)
-        i1, j1 = (a1 - a0) - (1 if a1 < N[0] else 0), (b1 - b0) - (1 if b1 < N[1] else 0)
-        out = empty.copy()
-        out[a0 + i0:a0 + i1, b0 + j0:b0 + j1] = sub[i0:i1, j0:j1]
-    res = []
-    for c in find_contours(out, lvl):
-        c = _end_at_faces(c, floor)
-        res.append(np.column_stack([x0 + (c[:, 1] - 1 + 0.5) * h, y0 + (c[:, 0] - 1 + 0.5) * h]))
+    walls = _walls_only(shape, floor, smoothing, lvl, memo)
+    floor, out = walls.floor, walls.work
+    if box is None:
+        return []
+    grown = _grown(box, smoothing, floor.shape)
+    inner = _inner(grown, floor.shape)
+    try:
+        cut = _box(_fill(out, f, box, grown, walls, smoothing, lvl, gaussian_filter))
+        if cut is None:
+            return []
+        # the squares with a corner above the level, in padded indices: the cut grown by one, clipped
+        r0, r1 = max(inner[0].start + cut[0].start - 1, 0), min(inner[0].start + cut[0].stop + 1, floor.shape[0])
+        c0, c1 = max(inner[1].start + cut[1].start - 1, 0), min(inner[1].start + cut[1].stop + 1, floor.shape[1])
+        res = []
+        for c in find_contours(out[r0:r1, c0:c1], lvl):
+            c = _end_at_faces(_on_whole_box(c, out, (r0, c0), lvl), floor)
+            res.append(np.column_stack([x0 + (c[:, 1] - 1 + 0.5) * h, y0 + (c[:, 0] - 1 + 0.5) * h]))
+        return res
+    finally:
+        _restore(out, inner, walls)
+
+
+def _grown(box, smoothing, padded_shape):
+    """The box (slices of the grid) grown by the kernel's radius plus 3, in padded indices, clipped."""
+    m = int(_TRUNCATE * float(smoothing) + 0.5) + 3  # scipy's kernel radius, plus 3 (see _contours_on_box)
+    rows, cols = box
+    a0, a1 = max(rows.start + 1 - m, 0), min(rows.stop + 1 + m, padded_shape[0])
+    b0, b1 = max(cols.start + 1 - m, 0), min(cols.stop + 1 + m, padded_shape[1])
+    return slice(a0, a1), slice(b0, b1)
+
+
+def _inner(grown, padded_shape):
+    """The grown box one cell in (except at the padded box's edge): the cells whose values it decides."""
+    (a0, a1), (b0, b1) = (grown[0].start, grown[0].stop), (grown[1].start, grown[1].stop)
+    return (slice(a0 + (1 if a0 > 0 else 0), a1 - (1 if a1 < padded_shape[0] else 0)),
+            slice(b0 + (1 if b0 > 0 else 0), b1 - (1 if b1 < padded_shape[1] else 0)))
+
+
+def _fill(out, f, box, grown, walls, smoothing, lvl, gaussian_filter):
+    """Write the smoothed field of the grown box into ``out`` (floor cells, then the walls next to them).
+
+    ``f``: the field on ``box`` (grid indices; bool or float). Returns the floor cells of the inner
+    box above ``lvl`` (a view of the scratch buffer ``walls.above``). Works in the scratch
+    buffers: no array of the box's size is allocated.
+    """
+    floor, weight = walls.floor, walls.weight
+    (a0, a1), (b0, b1) = (grown[0].start, grown[0].stop), (grown[1].start, grown[1].stop)
+    sub = _scratch(walls.values, (a1 - a0, b1 - b0))
+    sub[...] = 0.0
+    rows, cols = box
+    # the box in the grown box's indices (grid row j is padded row j + 1)
+    sub[rows.start + 1 - a0:rows.stop + 1 - a0, cols.start + 1 - b0:cols.stop + 1 - b0] = f
+    np.copyto(sub, 0.0, where=walls.wall[a0:a1, b0:b1])  # the field on the floor only
+    gaussian_filter(sub, sigma=smoothing, mode="constant", truncate=_TRUNCATE, output=sub)
+    np.divide(sub, weight[a0:a1, b0:b1], out=sub)  # normalised over the floor (walls: written below)
+    inner = _inner(grown, floor.shape)
+    part = (slice(inner[0].start - a0, inner[0].stop - a0), slice(inner[1].start - b0, inner[1].stop - b0))
+    fl_in = floor[inner]
+    np.copyto(out[inner], sub[part], where=fl_in)
+    _ring_values(out, walls, inner, lvl)
+    above = _scratch(walls.above, (part[0].stop - part[0].start, part[1].stop - part[1].start))
+    np.greater(sub[part], lvl, out=above)
+    return np.logical_and(above, fl_in, out=above)
+
+
+def _scratch(buffer, shape):
+    """A C-contiguous ``shape`` view of the start of ``buffer`` (no larger than it)."""
+    return buffer.reshape(-1)[:shape[0] * shape[1]].reshape(shape)
+
+
+def _ring_cells(walls, rows):
+    """The positions in ``walls.ring`` of the ring's cells in padded rows ``rows`` (a slice)."""
+    width = walls.floor.shape[1]
+    lo, hi = np.searchsorted(walls.ring, [rows.start * width, rows.stop * width])
+    return lo, hi
+
+
+def _ring_values(out, walls, inner, lvl):
+    """The walls next to the floor within ``inner`` (padded slices) from their floor neighbours in ``out``."""
+    lo, hi = _ring_cells(walls, inner[0])
+    if hi <= lo:
+        return
+    width = walls.floor.shape[1]
+    cells = walls.ring[lo:hi]
+    col = cells % width
+    keep = (col >= inner[1].start) & (col < inner[1].stop)
+    cells, near, near_floor = cells[keep], walls.near[lo:hi][keep], walls.near_floor[lo:hi][keep]
+    flat = out.reshape(-1)
+    best = np.where(near_floor, flat[near], -np.inf).max(axis=1)
+    margin = 1e-6 * max(abs(lvl), 1.0)
+    flat[cells] = np.minimum(2.0 * lvl - best, lvl - margin)  # as _wall_values (every ring cell has a floor neighbour)
+
+
+def _restore(out, inner, walls):
+    """Put the empty floor's values back into ``out`` on ``inner`` (its floor cells and the walls next to them)."""
+    np.copyto(out[inner], 0.0, where=walls.floor[inner])
+    lo, hi = _ring_cells(walls, inner[0])
+    out.reshape(-1)[walls.ring[lo:hi]] = walls.ring_value
+
+
+def _on_whole_box(c, out, origin, lvl):
+    """Vertices ``c`` of marching squares on a part of ``out`` that starts at ``origin``, on ``out``'s indices.
+
+    A vertex lies on the edge between two cell centres: one coordinate is a whole number, the
+    other ``k + t`` (``k`` the edge's first cell, ``0 <= t < 1``). The whole number is moved by
+    the origin (exact); ``k + t`` is computed again as :func:`skimage.measure.find_contours`
+    computes it on the whole array, ``(k + origin) + (level - a) / (b - a)``, from the values
+    ``a``, ``b`` at the edge's ends. A vertex on a cell centre (both whole) just moves.
+    """
+    r0, c0 = origin
+    if r0 == 0 and c0 == 0:
+        return c
+    res = c + np.array([float(r0), float(c0)])
+    for axis in (0, 1):  # the coordinate that is not a whole number
+        v = c[:, axis]
+        k = np.floor(v)
+        off = np.flatnonzero(v != k)
+        if not off.size:
+            continue
+        at = c[off, 1 - axis].astype(np.int64) + (c0 if axis == 0 else r0)  # the whole coordinate, moved
+        first = k[off].astype(np.int64) + (r0 if axis == 0 else c0)
+        if axis == 0:
+            a, b = out[first, at], out[first + 1, at]
+        else:
+            a, b = out[at, first], out[at, first + 1]
+        res[off, axis] = first.astype(float) + (lvl - a) / (b - a)
     return res
 
 
@@ -188,50 +364,55 @@ def _end_at_faces(c, floor):
     """
     if len(c) < 2:
         return c
-    ny, nx = floor.shape
-
-    def on_line(v):
-        return abs(v - round(v)) < 1e-9
-
-    def is_floor(j, i):
-        return 0 <= j < ny and 0 <= i < nx and bool(floor[j, i])
-
-    def foot(p, q):
-        for a in (0, 1):                       # a: the axis along which p sits on a line of cell centres
-            b = 1 - a
-            if not on_line(p[a]) or on_line(p[b]) or not on_line(q[a] - 0.5):
-                continue
-            side = q[a] - p[a]
-            if abs(abs(side) - 0.5) > 1e-9:
-                continue
-            k = int(math.floor(p[b] + 0.5))        # the cell whose face the foot lies on
-            inner = [int(round(p[a])), k]
-            outer = [int(round(p[a] + 2 * side)), k]
-            if a == 1:
-                inner.reverse()
-                outer.reverse()
-            if is_floor(*inner) and not is_floor(*outer):
-                r = np.empty(2)
-                r[a], r[b] = q[a], p[b]
-                return r
-        return None
-
-    # the pairs that may have a foot (foot's first tests, on all pairs at once); foot decides on them
     P, Q = c[:-1], c[1:]
+    # the pairs that may have a foot (the first tests of both orders), then the foot of (P, Q), else of (Q, P)
     maybe = np.zeros(len(P), dtype=bool)
     for p, q in ((P, Q), (Q, P)):
         for a in (0, 1):
             maybe |= (_on_line(p[:, a]) & ~_on_line(p[:, 1 - a]) & _on_line(q[:, a] - 0.5)
                       & (np.abs(np.abs(q[:, a] - p[:, a]) - 0.5) <= 1e-9))
-    at, feet = [], []
-    for k in np.flatnonzero(maybe):
-        r = foot(P[k], Q[k])
-        if r is None:
-            r = foot(Q[k], P[k])
-        if r is not None:
-            at.append(k + 1)
-            feet.append(r)
-    return np.insert(c, at, feet, axis=0) if at else np.array(c)
+    k = np.flatnonzero(maybe)
+    if not k.size:
+        return np.array(c)
+    found, feet = _feet(P[k], Q[k], floor)
+    back, feet_back = _feet(Q[k], P[k], floor)
+    feet = np.where(found[:, None], feet, feet_back)
+    at = found | back
+    return np.insert(c, k[at] + 1, feet[at], axis=0) if at.any() else np.array(c)
+
+
+def _feet(p, q, floor):
+    """The foot on a wall face of each pair ``(p[n], q[n])`` of :func:`_end_at_faces`, as ``(found, feet)``.
+
+    For the axis ``a`` along which ``p`` sits on a line of cell centres (the first of 0, 1 that
+    fits): ``q`` half a cell away on that axis, on the face between the floor cell next to ``p``
+    and the cell beyond it, which is not floor. The foot is ``q``'s coordinate on ``a`` and
+    ``p``'s on the other.
+    """
+    ny, nx = floor.shape
+    found = np.zeros(len(p), dtype=bool)
+    feet = np.zeros((len(p), 2))
+
+    def is_floor(j, i):
+        inside = (j >= 0) & (j < ny) & (i >= 0) & (i < nx)
+        return inside & floor[np.clip(j, 0, ny - 1), np.clip(i, 0, nx - 1)]
+
+    for a in (0, 1):
+        b = 1 - a
+        side = q[:, a] - p[:, a]
+        fits = (_on_line(p[:, a]) & ~_on_line(p[:, b]) & _on_line(q[:, a] - 0.5)
+                & (np.abs(np.abs(side) - 0.5) <= 1e-9) & ~found)
+        k = np.floor(p[:, b] + 0.5).astype(np.int64)  # the cell whose face the foot lies on
+        inner = np.round(p[:, a]).astype(np.int64)
+        outer = np.round(p[:, a] + 2 * side).astype(np.int64)
+        if a == 0:
+            hit = fits & is_floor(inner, k) & ~is_floor(outer, k)
+        else:
+            hit = fits & is_floor(k, inner) & ~is_floor(k, outer)
+        feet[hit, a] = q[hit, a]
+        feet[hit, b] = p[hit, b]
+        found |= hit
+    return found, feet
 
 
 def _on_line(v):
@@ -275,13 +456,24 @@ def track_fronts(t, rho, *, grid, rho_max, rho_ref, smoothing=1.0, edge_fraction
     """:class:`Fronts` of a density field ``rho`` on ``grid``.
 
     The arrays that depend on the walls alone are computed once per grid (kept in
-    :attr:`crowdfv.grid.Grid.memo`), and each output smooths only the crowd's bounding box:
-    the same contours, to the last bit, as on the whole grid (:func:`contours` with ``memo``).
+    :attr:`crowdfv.grid.Grid.memo`), each output smooths only the crowd's (the packed cells')
+    bounding box and contours only the box of the cells above the level: the same contours, to
+    the last bit, as on the whole grid (:func:`contours` with ``memo``, :func:`_contours_on_box`).
     """
-    solid = ~grid.floor
-    packed = (rho >= rho_max * PACKED_FRACTION).astype(float)
-    kw = dict(x0=grid.x0, y0=grid.y0, h=grid.h, smoothing=smoothing, solid=solid, memo=grid.memo)
-    pk = contours(packed, 0.5, **kw) if packed.any() else []
     lvl = edge_fraction * rho_ref
-    ed = contours(rho, lvl, **kw) if (rho_ref > 0 and rho.max() > lvl) else []
+    edge = rho_ref > 0 and rho.max() > lvl
+    if smoothing <= 0 or lvl < 0:  # no box to save: the whole grid (contours' own path)
+        kw = dict(x0=grid.x0, y0=grid.y0, h=grid.h, smoothing=smoothing, solid=~grid.floor, memo=grid.memo)
+        packed = (rho >= rho_max * PACKED_FRACTION).astype(float)
+        pk = contours(packed, 0.5, **kw) if packed.any() else []
+        return Fronts(t=float(t), packed=pk, edge=contours(rho, lvl, **kw) if edge else [])
+    kw = dict(shape=rho.shape, x0=grid.x0, y0=grid.y0, h=grid.h, smoothing=smoothing, floor=grid.floor,
+              memo=grid.memo)
+    cells = _walls_only(rho.shape, grid.floor, smoothing, 0.5, grid.memo).cells  # a scratch mask, the grid's shape
+    box = _box(np.greater_equal(rho, rho_max * PACKED_FRACTION, out=cells))  # the packed cells' box
+    pk = _contours_on_box(cells[box], 0.5, box=box, **kw) if box is not None else []  # the indicator (bool) on it
+    ed = []
+    if edge:
+        box = _box(np.not_equal(rho, 0.0, out=cells))
+        ed = _contours_on_box(rho[box], lvl, box=box, **kw)
     return Fronts(t=float(t), packed=pk, edge=ed)

@@ -125,3 +125,44 @@ def test_the_feet_on_wall_faces_are_those_of_the_vertex_by_vertex_loop(seed):
         assert np.array_equal(got, want)
         feet += len(want) - len(c)
     assert feet > 0  # some contours met a wall face
+
+
+def test_a_crowd_in_a_corner_is_contoured_on_its_own_box(monkeypatch):
+    """Marching squares runs on the box of the cells above the level, not on the grid: the same contours,
+    to the last bit, as the whole grid gives (the vertices are computed again on the grid's indices)."""
+    import skimage.measure
+
+    from crowdfv.scene import parse_scene
+
+    scene = parse_scene({
+        "domain": {"bounds": [0, 0, 20, 16], "cell": 0.1,
+                   "wall": [{"rect": [2.0, 1.5, 2.5, 2.5]}, {"rect": [0.0, 4.0, 1.0, 4.3]}],
+                   "exit": [{"rect": [0.0, 0.0, 0.3, 0.1]}]},
+        "crowd": {"max_density": 5.0, "speed": 1.3, "group": [{"rect": [0.2, 0.2, 3.5, 3.8], "density": 4.0}]},
+        "run": {"t_end": 20, "output_every": 1.0}})
+    sim = Simulation(scene)
+    seen = []
+    real = skimage.measure.find_contours
+
+    def spy(image, *args, **kwargs):
+        seen.append(np.shape(image))
+        return real(image, *args, **kwargs)
+
+    monkeypatch.setattr(skimage.measure, "find_contours", spy)
+    grid = sim.grid
+    kw = dict(grid=grid, rho_max=sim.rho_max, rho_ref=4.0, smoothing=1.0, edge_fraction=0.5)
+    packed_seen = walls_met = 0
+    for t in (0.5, 2.0, 4.0, 6.0):
+        sim.advance_to(t)
+        seen.clear()
+        fr = track_fronts(sim.t, sim.rho, **kw)
+        boxes = list(seen)
+        pk, ed = whole_grid(sim.rho, **kw)
+        assert same(fr.packed, pk) and same(fr.edge, ed)  # every point, to the last bit
+        assert len(ed) >= 1 and boxes  # there was an edge to compare, found on boxes
+        # the crowd sits in the lower left corner: each box is a small part of the (padded) grid
+        assert all(a * b < 0.1 * (grid.ny + 2) * (grid.nx + 2) for a, b in boxes)
+        packed_seen += bool(pk)
+        xs = np.concatenate(ed)[:, 0]
+        walls_met += bool(np.isclose(xs.min(), grid.x0, atol=1e-12))  # the edge runs along the box's wall
+    assert packed_seen == walls_met == 4
