@@ -95,42 +95,45 @@ _TRUNCATE = 4.0
 class _Walls:
     """What :func:`_contours_on_box` keeps per grid, smoothing and level (in :attr:`crowdfv.grid.Grid.memo`).
 
-    All on the padded box (one solid cell around the grid) unless said. ``floor``: the floor
-    mask, ``wall`` its complement; ``weight``: the smoothed floor (1 where that is 0, the
-    normalisation's divisor); ``ring``: the flat indices, increasing, of the solid cells with a
-    floor cell among their 4 neighbours (the only solid cells whose value depends on the field),
-    ``near``: their 4 neighbours' flat indices (``(k, 4)``, the cell itself where a neighbour is
-    outside the box), ``near_floor``: which of them are floor; ``values``, ``above`` (padded) and
-    ``cells`` (the grid's shape): scratch buffers, so that an output allocates no array of the
-    grid's size. These are shared by the levels of one grid and smoothing. Per level: ``work``,
-    the field of an empty floor (:func:`_wall_values` of zeros), a buffer that each call fills on
-    its box and restores before it returns, and ``ring_value``, the ring's value there.
+    On the padded box (one solid cell around the grid) unless said. ``floor``: the floor mask;
+    ``deep``: the solid cells without a floor cell among their 4 neighbours; ``weight``: the
+    smoothed floor (1 where that is 0: the normalisation's divisor); ``ring``: the solid cells
+    with a floor neighbour, as rows and columns (``(k,)`` each), and ``near_floor`` (``(k, 4)``):
+    which of their neighbours above, below, left and right are floor; ``values``, ``above``
+    (the padded box's size) and ``cells`` (the grid's): scratch buffers, so that an output
+    allocates no array of the grid's size. All these are shared by the levels of one grid and
+    smoothing; a level's own are ``margin`` and ``low``, the wall values of :func:`_wall_values`.
     """
 
     floor: np.ndarray
-    wall: np.ndarray
+    deep: np.ndarray
     weight: np.ndarray
-    ring: np.ndarray
-    near: np.ndarray
+    ring_rows: np.ndarray
+    ring_cols: np.ndarray
     near_floor: np.ndarray
     values: np.ndarray
     above: np.ndarray
     cells: np.ndarray
-    work: np.ndarray
-    ring_value: float
+    margin: float
+    low: float
+
+
+#: the 4 neighbours (row, column offsets) in the order of :attr:`_Walls.near_floor`
+_NEAR = ((-1, 0), (1, 0), (0, -1), (0, 1))
 
 
 def _walls_only(shape, floor, smoothing, level, memo):
     """The :class:`_Walls` of a grid of ``shape`` with this ``floor`` (None: all), computed once (kept in ``memo``).
 
     One entry per level; an entry of the same grid and smoothing at another level lends it its
-    arrays that do not depend on the level.
+    arrays, which do not depend on the level.
     """
     from scipy.ndimage import gaussian_filter  # deferred: slow to import, and only front tracking needs it
 
     key = ("fronts.walls", tuple(shape), float(smoothing), float(level))
     if key in memo:
         return memo[key]
+    margin, low = 1e-6 * max(abs(level), 1.0), level - 1.0 - abs(level)  # as _wall_values
     other = next((v for k, v in memo.items() if k[:3] == key[:3]), None)
     if other is None:
         floor = np.ones(shape, dtype=bool) if floor is None else np.asarray(floor, dtype=bool)
@@ -143,21 +146,19 @@ def _walls_only(shape, floor, smoothing, level, memo):
         near_any[:-1, :] |= floor[1:, :]
         near_any[:, 1:] |= floor[:, :-1]
         near_any[:, :-1] |= floor[:, 1:]
-        ring = np.flatnonzero(~floor & near_any)
-        rj, ri = np.divmod(ring, nx)
-        nj = np.stack([rj - 1, rj + 1, rj, rj], axis=1)
-        ni = np.stack([ri, ri, ri - 1, ri + 1], axis=1)
-        inside = (nj >= 0) & (nj < ny) & (ni >= 0) & (ni < nx)
-        near = np.where(inside, nj * nx + ni, ring[:, None])
-        near_floor = inside & floor.ravel()[near]
-        for a in (floor, weight, ring, near, near_floor):
+        rj, ri = np.nonzero(~floor & near_any)
+        near_floor = np.zeros((rj.size, 4), dtype=bool)
+        for n, (dj, di) in enumerate(_NEAR):
+            j, i = rj + dj, ri + di
+            inside = (j >= 0) & (j < ny) & (i >= 0) & (i < nx)
+            near_floor[inside, n] = floor[j[inside], i[inside]]
+        deep = ~floor & ~near_any
+        for a in (floor, deep, weight, rj, ri, near_floor):
             a.flags.writeable = False
-        other = _Walls(floor=floor, wall=~floor, weight=weight, ring=ring, near=near, near_floor=near_floor,
+        other = _Walls(floor=floor, deep=deep, weight=weight, ring_rows=rj, ring_cols=ri, near_floor=near_floor,
                        values=np.zeros(floor.shape), above=np.zeros(floor.shape, dtype=bool),
-                       cells=np.zeros(tuple(shape), dtype=bool), work=None, ring_value=0.0)
-    work = _wall_values(np.zeros(other.floor.shape), other.floor, level)
-    value = float(work.ravel()[other.ring[0]]) if other.ring.size else float(level)
-    memo[key] = dataclasses.replace(other, work=work, ring_value=value)
+                       cells=np.zeros(tuple(shape), dtype=bool), margin=margin, low=low)
+    memo[key] = dataclasses.replace(other, margin=margin, low=low)
     return memo[key]
 
 
@@ -181,15 +182,16 @@ def _contours_on_box(f, lvl, *, shape, box, x0, y0, h, smoothing, floor, memo):
     (a convolution with zero padding) is then exactly 0 beyond one kernel radius ``r`` of
     ``B``, and the wall values (which read the 4 neighbours) differ from those of an empty
     floor only within ``r + 1``. So ``B`` grown by ``r + 3`` is smoothed with the same
-    zero padding (the same sums, in the same order, as on the whole box), its floor cells (one
-    cell in, except at the box's edge) are written into the empty floor's field, and the walls
-    next to the floor take their values from their neighbours (:func:`_wall_values`, on those
-    cells only). Marching squares then runs on the bounding box of the cells above the level,
-    grown by one (no other square has a corner above it: an empty floor's field is below every
-    level >= 0, so the squares outside give no segment, and the squares inside are visited in
-    the same order). Its vertices are recomputed on the whole box's indices, with the formula of
-    :func:`skimage.measure.find_contours` (``c0 + (level - a) / (b - a)`` along the cell edge
-    from ``a`` at ``c0`` to ``b``), so they are those of the whole box to the last bit.
+    zero padding (the same sums, in the same order, as on the whole box), and its interior
+    (one cell in, except at the box's edge) takes the values the whole box would have there:
+    the normalised smoothed field on the floor, the walls next to the floor their values from
+    their neighbours (:func:`_wall_values`, on those cells only), the other walls theirs.
+    Outside that interior every value is an empty floor's, below every level >= 0, so marching
+    squares runs on the bounding box of the cells above the level grown by one (inside the
+    interior): no other square has a corner above the level, and the squares inside are visited
+    in the same order. Its vertices are recomputed on the whole box's indices, with the formula
+    of :func:`skimage.measure.find_contours` (``c0 + (level - a) / (b - a)`` along the cell
+    edge from ``a`` at ``c0`` to ``b``), so they are those of the whole box to the last bit.
 
     >>> f = np.zeros((40, 50)); f[10:15, 20:26] = 3.0; f[12, 22] = 5.0
     >>> solid = np.zeros(f.shape, bool); solid[:, 30] = True; solid[25:, :] = True
@@ -202,25 +204,23 @@ def _contours_on_box(f, lvl, *, shape, box, x0, y0, h, smoothing, floor, memo):
     from skimage.measure import find_contours  # deferred: scikit-image is slow to import (fronts only)
 
     walls = _walls_only(shape, floor, smoothing, lvl, memo)
-    floor, out = walls.floor, walls.work
     if box is None:
         return []
+    floor = walls.floor
     grown = _grown(box, smoothing, floor.shape)
-    inner = _inner(grown, floor.shape)
-    try:
-        cut = _box(_fill(out, f, box, grown, walls, smoothing, lvl, gaussian_filter))
-        if cut is None:
-            return []
-        # the squares with a corner above the level, in padded indices: the cut grown by one, clipped
-        r0, r1 = max(inner[0].start + cut[0].start - 1, 0), min(inner[0].start + cut[0].stop + 1, floor.shape[0])
-        c0, c1 = max(inner[1].start + cut[1].start - 1, 0), min(inner[1].start + cut[1].stop + 1, floor.shape[1])
-        res = []
-        for c in find_contours(out[r0:r1, c0:c1], lvl):
-            c = _end_at_faces(_on_whole_box(c, out, (r0, c0), lvl), floor)
-            res.append(np.column_stack([x0 + (c[:, 1] - 1 + 0.5) * h, y0 + (c[:, 0] - 1 + 0.5) * h]))
-        return res
-    finally:
-        _restore(out, inner, walls)
+    inner, field, above = _fill(f, box, grown, walls, smoothing, lvl, gaussian_filter)
+    cut = _box(above)
+    if cut is None:
+        return []
+    # the squares with a corner above the level, in the interior's indices: the cut grown by one
+    r0, r1 = max(cut[0].start - 1, 0), min(cut[0].stop + 1, field.shape[0])
+    c0, c1 = max(cut[1].start - 1, 0), min(cut[1].stop + 1, field.shape[1])
+    at = (inner[0].start + r0, inner[1].start + c0)  # where the part starts on the padded box
+    res = []
+    for c in find_contours(field[r0:r1, c0:c1], lvl):
+        c = _end_at_faces(_on_whole_box(c, field, (r0, c0), at, lvl), floor)
+        res.append(np.column_stack([x0 + (c[:, 1] - 1 + 0.5) * h, y0 + (c[:, 0] - 1 + 0.5) * h]))
+    return res
 
 
 def _grown(box, smoothing, padded_shape):
@@ -239,12 +239,18 @@ def _inner(grown, padded_shape):
             slice(b0 + (1 if b0 > 0 else 0), b1 - (1 if b1 < padded_shape[1] else 0)))
 
 
-def _fill(out, f, box, grown, walls, smoothing, lvl, gaussian_filter):
-    """Write the smoothed field of the grown box into ``out`` (floor cells, then the walls next to them).
+def _scratch(buffer, shape):
+    """A C-contiguous ``shape`` view of the start of ``buffer`` (no larger than it)."""
+    return buffer.reshape(-1)[:shape[0] * shape[1]].reshape(shape)
 
-    ``f``: the field on ``box`` (grid indices; bool or float). Returns the floor cells of the inner
-    box above ``lvl`` (a view of the scratch buffer ``walls.above``). Works in the scratch
-    buffers: no array of the box's size is allocated.
+
+def _fill(f, box, grown, walls, smoothing, lvl, gaussian_filter):
+    """The field of the whole padded box on the interior of the grown box, in the scratch buffers.
+
+    ``f``: the field on ``box`` (grid indices; bool or float). Returns ``(inner, field, above)``:
+    the interior (padded slices), the field there (a view of ``walls.values``: the floor's
+    normalised smoothed field, :func:`_wall_values` on the walls) and its floor cells above
+    ``lvl`` (a view of ``walls.above``). No array of the box's size is allocated.
     """
     floor, weight = walls.floor, walls.weight
     (a0, a1), (b0, b1) = (grown[0].start, grown[0].stop), (grown[1].start, grown[1].stop)
@@ -253,80 +259,55 @@ def _fill(out, f, box, grown, walls, smoothing, lvl, gaussian_filter):
     rows, cols = box
     # the box in the grown box's indices (grid row j is padded row j + 1)
     sub[rows.start + 1 - a0:rows.stop + 1 - a0, cols.start + 1 - b0:cols.stop + 1 - b0] = f
-    np.copyto(sub, 0.0, where=walls.wall[a0:a1, b0:b1])  # the field on the floor only
+    np.copyto(sub, 0.0, where=~floor[a0:a1, b0:b1])  # the field on the floor only
     gaussian_filter(sub, sigma=smoothing, mode="constant", truncate=_TRUNCATE, output=sub)
-    np.divide(sub, weight[a0:a1, b0:b1], out=sub)  # normalised over the floor (walls: written below)
+    np.divide(sub, weight[a0:a1, b0:b1], out=sub)  # normalised over the floor (the walls: below)
     inner = _inner(grown, floor.shape)
+    # the walls next to the floor in the interior, from their floor neighbours (all within the grown box)
+    rj, ri, near = walls.ring_rows, walls.ring_cols, walls.near_floor
+    k = np.flatnonzero((rj >= inner[0].start) & (rj < inner[0].stop) & (ri >= inner[1].start) & (ri < inner[1].stop))
+    best = np.full(k.size, -np.inf)
+    for n, (dj, di) in enumerate(_NEAR):
+        j = np.clip(rj[k] + dj - a0, 0, sub.shape[0] - 1)
+        i = np.clip(ri[k] + di - b0, 0, sub.shape[1] - 1)
+        best = np.maximum(best, np.where(near[k, n], sub[j, i], -np.inf))
+    ring = np.minimum(2.0 * lvl - best, lvl - walls.margin)  # as _wall_values (each has a floor neighbour)
     part = (slice(inner[0].start - a0, inner[0].stop - a0), slice(inner[1].start - b0, inner[1].stop - b0))
-    fl_in = floor[inner]
-    np.copyto(out[inner], sub[part], where=fl_in)
-    _ring_values(out, walls, inner, lvl)
-    above = _scratch(walls.above, (part[0].stop - part[0].start, part[1].stop - part[1].start))
-    np.greater(sub[part], lvl, out=above)
-    return np.logical_and(above, fl_in, out=above)
+    field = sub[part]
+    above = _scratch(walls.above, field.shape)
+    np.greater(field, lvl, out=above)
+    np.logical_and(above, floor[inner], out=above)
+    np.copyto(field, walls.low, where=walls.deep[inner])
+    sub[rj[k] - a0, ri[k] - b0] = ring
+    return inner, field, above
 
 
-def _scratch(buffer, shape):
-    """A C-contiguous ``shape`` view of the start of ``buffer`` (no larger than it)."""
-    return buffer.reshape(-1)[:shape[0] * shape[1]].reshape(shape)
-
-
-def _ring_cells(walls, rows):
-    """The positions in ``walls.ring`` of the ring's cells in padded rows ``rows`` (a slice)."""
-    width = walls.floor.shape[1]
-    lo, hi = np.searchsorted(walls.ring, [rows.start * width, rows.stop * width])
-    return lo, hi
-
-
-def _ring_values(out, walls, inner, lvl):
-    """The walls next to the floor within ``inner`` (padded slices) from their floor neighbours in ``out``."""
-    lo, hi = _ring_cells(walls, inner[0])
-    if hi <= lo:
-        return
-    width = walls.floor.shape[1]
-    cells = walls.ring[lo:hi]
-    col = cells % width
-    keep = (col >= inner[1].start) & (col < inner[1].stop)
-    cells, near, near_floor = cells[keep], walls.near[lo:hi][keep], walls.near_floor[lo:hi][keep]
-    flat = out.reshape(-1)
-    best = np.where(near_floor, flat[near], -np.inf).max(axis=1)
-    margin = 1e-6 * max(abs(lvl), 1.0)
-    flat[cells] = np.minimum(2.0 * lvl - best, lvl - margin)  # as _wall_values (every ring cell has a floor neighbour)
-
-
-def _restore(out, inner, walls):
-    """Put the empty floor's values back into ``out`` on ``inner`` (its floor cells and the walls next to them)."""
-    np.copyto(out[inner], 0.0, where=walls.floor[inner])
-    lo, hi = _ring_cells(walls, inner[0])
-    out.reshape(-1)[walls.ring[lo:hi]] = walls.ring_value
-
-
-def _on_whole_box(c, out, origin, lvl):
-    """Vertices ``c`` of marching squares on a part of ``out`` that starts at ``origin``, on ``out``'s indices.
+def _on_whole_box(c, field, origin, at, lvl):
+    """Vertices ``c`` of marching squares on ``field[origin:]``, on the padded box's indices (it starts at ``at``).
 
     A vertex lies on the edge between two cell centres: one coordinate is a whole number, the
-    other ``k + t`` (``k`` the edge's first cell, ``0 <= t < 1``). The whole number is moved by
-    the origin (exact); ``k + t`` is computed again as :func:`skimage.measure.find_contours`
-    computes it on the whole array, ``(k + origin) + (level - a) / (b - a)``, from the values
-    ``a``, ``b`` at the edge's ends. A vertex on a cell centre (both whole) just moves.
+    other ``k + t`` (``k`` the edge's first cell, ``0 <= t < 1``). The whole number is moved
+    (exact); ``k + t`` is computed again as :func:`skimage.measure.find_contours` computes it on
+    the whole array, ``(k + at) + (level - a) / (b - a)``, from the values ``a``, ``b`` at the
+    edge's ends. A vertex on a cell centre (both whole) just moves.
     """
-    r0, c0 = origin
-    if r0 == 0 and c0 == 0:
+    if at == (0, 0):
         return c
-    res = c + np.array([float(r0), float(c0)])
+    shift = np.array([float(at[0]), float(at[1])])
+    res = c + shift
     for axis in (0, 1):  # the coordinate that is not a whole number
         v = c[:, axis]
         k = np.floor(v)
         off = np.flatnonzero(v != k)
         if not off.size:
             continue
-        at = c[off, 1 - axis].astype(np.int64) + (c0 if axis == 0 else r0)  # the whole coordinate, moved
-        first = k[off].astype(np.int64) + (r0 if axis == 0 else c0)
+        other = c[off, 1 - axis].astype(np.int64) + origin[1 - axis]  # the whole coordinate, in field's indices
+        first = k[off].astype(np.int64) + origin[axis]
         if axis == 0:
-            a, b = out[first, at], out[first + 1, at]
+            a, b = field[first, other], field[first + 1, other]
         else:
-            a, b = out[at, first], out[at, first + 1]
-        res[off, axis] = first.astype(float) + (lvl - a) / (b - a)
+            a, b = field[other, first], field[other, first + 1]
+        res[off, axis] = (k[off] + shift[axis]) + (lvl - a) / (b - a)
     return res
 
 
