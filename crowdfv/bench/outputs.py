@@ -14,7 +14,8 @@ Per run the table gives the median wall time of a step and of an output (and of 
 the resident memory (RSS, ``/proc/self/statm``) once the outputs are open and after the last one,
 its peak (``getrusage``), and the growth per output over the second half of the outputs, with what
 that growth would add up to at 1,000 outputs (a linear extrapolation, labelled so).
-The steps are the hall's first ``outputs`` steps (free flow: the door's jam has not formed yet).
+The steps are the hall's first ``outputs`` steps; at 1000 x 1000 the jam at the door forms within the first
+1,000 (the pressure solver's arrays appear between steps 500 and 600; after 900 steps 197,478 cells are packed).
 """
 
 from __future__ import annotations
