@@ -132,9 +132,8 @@ class Simulation:
                                              max_outflow=MAX_OUTFLOW if scene.run.ridge_limit else None)
         self.open_x, self.open_y = open_faces(grid.floor)
         self.transport = transport or scheme_for(scene.run)
-        self.lcp_solver = lcp_solver or cg.active_set
-        self.fallback_solver = fallback_solver or cg.fallback
-        self.inner = inner or cg.auto_inner
+        self._solvers = {"lcp_solver": lcp_solver or cg.active_set,
+                         "fallback_solver": fallback_solver or cg.fallback, "inner": inner or cg.auto_inner}
         if self.scenario is None:
             self.dt_stable = stable_dt(self.ux, self.uy, grid.h, cfl=scene.run.cfl,
                                        cfl_factor=getattr(self.transport, "cfl_factor", 0.5))
@@ -327,6 +326,22 @@ class Simulation:
             return None, f"rho = {rho.flat[worst]:.6g} at {self.grid.cell_at(j, i)}"
         return self._Attempt(rho, out, projection, lo, hi, None if by_exit is None else by_exit * g.cell_area,
                              by_line), None
+
+    def _solver(name):  # (a class-body helper: the solvers are the projector's, kept in step)
+        def get(self):
+            return self._solvers[name]
+
+        def put(self, f):
+            self._solvers[name] = f
+            if getattr(self, "projector", None) is not None:
+                setattr(self.projector, name, f)
+
+        return property(get, put, doc=f"The projection's ``{name}`` (setting it reaches the live projector).")
+
+    lcp_solver = _solver("lcp_solver")
+    fallback_solver = _solver("fallback_solver")
+    inner = _solver("inner")
+    del _solver
 
     def step(self, dt=None) -> StepInfo:
         """Advance by ``min(dt, stable dt)``; halve dt (up to ``run.max_dt_halvings``) if bounds fail."""

@@ -285,3 +285,20 @@ def test_state_and_restore_carry_the_moved_hierarchy(monkeypatch):
     again.restore(saved)
     again.advance_to(3.0)
     assert np.array_equal(again.rho, ref.rho) and np.array_equal(again.p, ref.p)
+
+
+def test_a_solver_set_on_the_simulation_solves_the_next_projection():
+    """``sim.lcp_solver = f`` after construction reaches the projector (once it did not: the
+    projector kept the solver it was built with)."""
+    sim = Simulation(load_scene(ROOT / "examples" / "room.toml", overrides=["domain.cell=0.25"]))
+    calls = []
+
+    def spy(problem, **kw):
+        calls.append(problem.c.size)
+        return cg.active_set(problem, **kw)
+
+    sim.lcp_solver = spy
+    assert sim.projector.lcp_solver is spy and sim.lcp_solver is spy
+    while not calls and sim.t < 10:
+        sim.step()
+    assert calls  # the room packs at its door within 10 s, and the spy solved that step

@@ -44,9 +44,8 @@ def bench_step(*, n=300, steps=10, packed_fraction=0.1, out=print):
         rows = []
         for name, cfg in configs.items():
             sim = copy.deepcopy(base)
-            # (the projector solves the step's LCP: its solvers are the ones that count)
-            sim.lcp_solver = sim.projector.lcp_solver = cfg["lcp_solver"]
-            sim.inner = sim.projector.inner = cfg["inner"]
+            sim.lcp_solver = cfg["lcp_solver"]  # (reaches the projector, which solves the LCP)
+            sim.inner = cfg["inner"]
             sim.step()  # warm-up (caches, first warm start)
             t_tr, t_lcp, its = _time_steps(sim, steps)
             rows.append((name, 1e3 * np.median(t_tr + t_lcp), 1e3 * np.median(t_tr), 1e3 * np.median(t_lcp),
