@@ -30,13 +30,36 @@ def _blob(op, rng, centre, radius, *, holes=0.0):
     return np.flatnonzero(inside & (op.L.diagonal() > 0))  # (a cell walled in on 4 sides has no equation)
 
 
+def _capped_floor(seed, ny, nx):
+    """A floor like :func:`_floor` whose exit is a capped door on the east wall: its rows are numbered after the
+    floor's, so sorted rows are not in grid order."""
+    rng = np.random.default_rng(seed)
+    floor = rng.uniform(size=(ny, nx)) > 0.08
+    ex = np.zeros_like(floor)
+    ex[ny // 2 - 3:ny // 2 + 3, nx - 1] = True
+    floor &= ~ex
+    capacity = np.where(ex, 1.33, np.nan)
+    grid = dataclasses.replace(Grid.from_masks(floor, ex, h=0.5), capacity=capacity)
+    op = cg.CongestionOperator.from_grid(grid)
+    assert op.capped.sum() == 6
+    return op, rng
+
+
 def test_principal_csr_is_scipy_principal_submatrix():
     op, rng = _floor(3, 60, 70)
-    st = op.stencil
-    for rows in (np.arange(op.n), _blob(op, rng, (30, 30), 20, holes=0.1), _blob(op, rng, (5, 60), 9)):
-        ordered, indptr, indices, data, boundary = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos, st.jj,
-                                                                        st.ii, rows)
-        assert ordered and indices.dtype == indptr.dtype == np.int32
+    capped, _ = _capped_floor(5, 40, 50)
+    door = np.flatnonzero(capped.capped)
+    near = np.setdiff1d(_blob(capped, rng, (20, 45), 8), door)
+    assert np.any(np.diff(capped.stencil.pos[np.concatenate([near, door])]) < 0)  # (sorted rows, not grid order)
+    cases = [(op, rows) for rows in (np.arange(op.n), _blob(op, rng, (30, 30), 20, holes=0.1),
+                                     _blob(op, rng, (5, 60), 9))]
+    cases += [(op, cases[1][1][::-1]), (op, rng.permutation(cases[1][1])),  # (any order)
+              (capped, np.concatenate([near, door])), (capped, rng.permutation(np.concatenate([near, door])))]
+    for op, rows in cases:
+        st = op.stencil
+        indptr, indices, data, boundary = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos, st.jj, st.ii,
+                                                                 rows)
+        assert indices.dtype == indptr.dtype == np.int32
         mine = sp.csr_matrix((data, indices, indptr), shape=(rows.size, rows.size))
         assert np.shares_memory(mine.indices, indices)  # (no copy)
         ref = op.L[rows][:, rows].tocsr()
@@ -45,7 +68,6 @@ def test_principal_csr_is_scipy_principal_submatrix():
         assert np.array_equal(mine.indptr, ref.indptr) and np.array_equal(mine.indices, ref.indices)
         assert np.array_equal(mine.data, ref.data)
         assert np.array_equal(boundary, (np.diff(ref.indptr) - 1) < op.degree[rows])
-    assert not _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos, st.jj, st.ii, rows[::-1])[0]
 
 
 def test_restrict_reads_large_sets_off_the_stencil(monkeypatch):

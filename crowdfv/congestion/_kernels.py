@@ -19,17 +19,13 @@ def principal_csr(DG, EG, NG, WG, gpos, gjj, gii, rows):
     """The floor operator (stencil ``DG, EG, NG`` on a frame of width ``WG``; row ``r`` at frame
     position ``gpos[r]``, grid position ``gjj[r], gii[r]``) restricted to ``rows``, as CSR.
 
-    Returns ``(ordered, indptr, indices, data, boundary)``: ``indptr`` and ``indices`` int32
-    (scipy's own index type at these sizes: no copy), ``boundary`` True for the rows with a
-    neighbour outside ``rows``. If the rows are not in grid order, ``ordered`` is False and
-    nothing else is computed; in grid order every row's columns come sorted (south, west,
-    itself, east, north).
+    Returns ``(indptr, indices, data, boundary)``: ``indptr`` and ``indices`` int32 (scipy's
+    own index type at these sizes: no copy), every row's columns sorted (canonical CSR, as
+    ``L[rows][:, rows]`` after ``sort_indices``), ``boundary`` True for the rows with a
+    neighbour outside ``rows``. The rows may come in any order (the capped exit rows, numbered
+    after the floor's, come after it).
     """
     n = rows.size
-    empty = np.zeros(1, np.int32)
-    for r in range(1, n):
-        if gpos[rows[r]] <= gpos[rows[r - 1]]:
-            return False, empty, empty, np.zeros(0), np.zeros(0, np.bool_)
     oy, ox, top, right = 0, 0, 0, 0
     if n:
         oy, ox, top, right = gjj[rows[0]], gii[rows[0]], gjj[rows[0]], gii[rows[0]]
@@ -56,14 +52,19 @@ def principal_csr(DG, EG, NG, WG, gpos, gjj, gii, rows):
             if nb == p or c != 0.0:
                 j = index[nb]
                 if j >= 0:
-                    indices[q] = j
-                    data[q] = c
+                    k = q  # (insertion into the row's sorted columns: at most 5)
+                    while k > indptr[r] and indices[k - 1] > j:
+                        indices[k] = indices[k - 1]
+                        data[k] = data[k - 1]
+                        k -= 1
+                    indices[k] = j
+                    data[k] = c
                     q += 1
                 else:
                     boundary[r] = True
         indptr[r + 1] = q
     indices, data = indices[:q], data[:q]  # (views: scipy keeps them)
-    return True, indptr, indices, data, boundary
+    return indptr, indices, data, boundary
 
 
 @njit(cache=True)

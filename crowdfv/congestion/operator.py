@@ -201,14 +201,12 @@ class CongestionOperator:
     def restrict(self, rows) -> WorkingSet:
         """``L`` on the rows ``rows`` (sorted): Dirichlet (z = 0) on every row outside."""
         rows = np.asarray(rows, dtype=np.int64)
-        M = None
-        if STENCIL_ROWS < rows.size < self.n:
+        if STENCIL_ROWS < rows.size < self.n:  # read off the stencil
             st = self.stencil
-            ordered, indptr, indices, data, boundary = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos,
-                                                                            st.jj, st.ii, rows)
-            if ordered:  # rows in grid order: read off the stencil
-                M = sp.csr_matrix((data, indices, indptr), shape=(rows.size, rows.size))
-        if M is None:
+            indptr, indices, data, boundary = _kernels.principal_csr(st.D, st.E, st.N, st.width, st.pos, st.jj,
+                                                                     st.ii, rows)
+            M = sp.csr_matrix((data, indices, indptr), shape=(rows.size, rows.size))
+        else:
             M = self.L if rows.size == self.n else self.L[rows][:, rows].tocsr()
             boundary = (np.diff(M.indptr) - 1) < self.degree[rows]
         closed = ()
