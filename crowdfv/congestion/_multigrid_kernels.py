@@ -459,21 +459,28 @@ def frame_rows(DG, gpos, gjj, gii, rows, H, W, oy, ox, check):
     return diagonal, inside, mask, pos
 
 
+#: positions in the V-cycle and CG loops are unsigned (``_u``, ``_1``): an array index that may be
+#: negative gets a wrap-around fix in numba, which kept every loop scalar (the residual sweep on
+#: hall10k's packed zone: 4.8 ns per position signed, 0.84 unsigned, vectorised)
+_1 = np.uint64(1)
+_u = np.uint64
+
+
 @njit(cache=True, inline="always")
 def _upper_at(E, N, NE, NW, x, p, W, nine):
-    """The couplings of ``p`` to its east and northern neighbours, applied to ``x``."""
-    acc = E[p] * x[p + 1] + N[p] * x[p + W]
+    """The couplings of ``p`` to its east and northern neighbours, applied to ``x`` (``p``, ``W`` unsigned)."""
+    acc = E[p] * x[p + _1] + N[p] * x[p + W]
     if nine:
-        acc += NE[p] * x[p + W + 1] + NW[p] * x[p + W - 1]
+        acc += NE[p] * x[p + W + _1] + NW[p] * x[p + W - _1]
     return acc
 
 
 @njit(cache=True, inline="always")
 def _lower_at(E, N, NE, NW, x, p, W, nine):
-    """The couplings of ``p`` to its west and southern neighbours, applied to ``x``."""
-    acc = E[p - 1] * x[p - 1] + N[p - W] * x[p - W]
+    """The couplings of ``p`` to its west and southern neighbours, applied to ``x`` (``p``, ``W`` unsigned)."""
+    acc = E[p - _1] * x[p - _1] + N[p - W] * x[p - W]
     if nine:
-        acc += NE[p - W - 1] * x[p - W - 1] + NW[p - W + 1] * x[p - W + 1]
+        acc += NE[p - W - _1] * x[p - W - _1] + NW[p - W + _1] * x[p - W + _1]
     return acc
 
 
@@ -484,49 +491,54 @@ def _down(k, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N
     Row ``y``: a forward Gauss-Seidel sweep from 0; row ``y - 1``: its residual (after a
     sweep from 0 only the couplings to the east and north remain: ``r = -A_upper x``) and
     ``T = D^-1 r``; row ``y - 2``: its share of the coarse right-hand side
-    ``P^T r = P0^T (r - omega A T)``. Each row is swept on its runs (:func:`runs`) only.
+    ``P^T r = P0^T (r - omega A T)`` (into ``R``, then summed per block). Each row is swept on
+    its runs (:func:`runs`) only.
     """
     s, h, w = OFF[k], H[k], W[k]
     cs, cw = OFF[k + 1], W[k + 1]
     oy = OFFY[k]
+    uw = _u(w)
     B[cs:cs + H[k + 1] * cw] = 0.0
     for y in range(1, h + 1):
         if y <= h - 2:
             # from 0: the east and northern neighbours are still 0 when row p is swept, so only
             # the west and southern couplings enter (and stale values there are never read)
-            base = s + y * w
+            base = _u(s + y * w)
             for u in range(RPTR[oy + y], RPTR[oy + y + 1]):
                 left = 0.0
-                e_left = E[base + XLO[u] - 1]
-                for p in range(base + XLO[u], base + XHI[u] + 1):
+                lo, hi = base + _u(XLO[u]), base + _u(XHI[u])
+                e_left = E[lo - _1]
+                for p in range(lo, hi + _1):
                     # (B - S x - e x_west) / d as t - (e / d) x_west: one multiply-add on the
                     # sweep's chain of dependencies, the rest computed beside it
-                    acc = B[p] - N[p - w] * X[p - w]
+                    acc = B[p] - N[p - uw] * X[p - uw]
                     if nine:
-                        acc -= NE[p - w - 1] * X[p - w - 1] + NW[p - w + 1] * X[p - w + 1]
+                        acc -= NE[p - uw - _1] * X[p - uw - _1] + NW[p - uw + _1] * X[p - uw + _1]
                     left = acc * DINV[p] - (e_left * DINV[p]) * left
                     X[p] = left
                     e_left = E[p]
         r = y - 1
         if 1 <= r <= h - 2:
-            base = s + r * w
+            base = _u(s + r * w)
             for u in range(RPTR[oy + r], RPTR[oy + r + 1]):
-                for p in range(base + XLO[u], base + XHI[u] + 1):
-                    res = -_upper_at(E, N, NE, NW, X, p, w, nine)
+                for p in range(base + _u(XLO[u]), base + _u(XHI[u]) + _1):
+                    res = -_upper_at(E, N, NE, NW, X, p, uw, nine)
                     R[p] = res
                     T[p] = res * DINV[p]
         c = y - 2
         if 1 <= c <= h - 2:
-            base = s + c * w
+            base = _u(s + c * w)
             crow = cs + BY[oy + c] * cw
             for u in range(RPTR[oy + c], RPTR[oy + c + 1]):
+                lo, hi = base + _u(XLO[u]), base + _u(XHI[u])
+                for p in range(lo, hi + _1):  # R's last use: it takes the share
+                    at = (D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, uw, nine)
+                          + _lower_at(E, N, NE, NW, T, p, uw, nine))
+                    R[p] = R[p] - omega * at
                 block = -1
                 acc = 0.0
                 for x in range(XLO[u], XHI[u] + 1):  # (summed per block in a register, added once)
-                    p = base + x
-                    at = (D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, w, nine)
-                          + _lower_at(E, N, NE, NW, T, p, w, nine))
-                    share = R[p] - omega * at
+                    share = R[base + _u(x)]
                     bk = BX[OFFX[k] + x]
                     if bk != block:
                         if block >= 0:
@@ -550,36 +562,40 @@ def _up(k, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, 
     s, h, w = OFF[k], H[k], W[k]
     cs, cw = OFF[k + 1], W[k + 1]
     oy = OFFY[k]
+    uw = _u(w)
     dot = 0.0
     for y in range(h, 0, -1):  # y = h, h-1: only the injection and the correction run
         i = y - 2
         if 1 <= i <= h - 2:
-            base = s + i * w
+            base = _u(s + i * w)
             crow = cs + BY[oy + i] * cw
             for u in range(RPTR[oy + i], RPTR[oy + i + 1]):
                 for x in range(XLO[u], XHI[u] + 1):
-                    p = base + x
+                    p = base + _u(x)
                     T[p] = X[crow + BX[OFFX[k] + x]] if DINV[p] != 0.0 else 0.0
         c = y - 1
         if 1 <= c <= h - 2:
-            base = s + c * w
+            base = _u(s + c * w)
             for u in range(RPTR[oy + c], RPTR[oy + c + 1]):
-                for p in range(base + XLO[u], base + XHI[u] + 1):
-                    at = (D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, w, nine)
-                          + _lower_at(E, N, NE, NW, T, p, w, nine))
+                for p in range(base + _u(XLO[u]), base + _u(XHI[u]) + _1):
+                    at = (D[p] * T[p] + _upper_at(E, N, NE, NW, T, p, uw, nine)
+                          + _lower_at(E, N, NE, NW, T, p, uw, nine))
                     X[p] += T[p] - omega * DINV[p] * at
         if y <= h - 2:
-            base = s + y * w
+            base = _u(s + y * w)
             for u in range(RPTR[oy + y + 1] - 1, RPTR[oy + y] - 1, -1):
-                right = X[base + XHI[u] + 1]
-                for p in range(base + XHI[u], base + XLO[u] - 1, -1):
-                    acc = B[p] - E[p - 1] * X[p - 1] - N[p] * X[p + w] - N[p - w] * X[p - w]
+                lo, hi = base + _u(XLO[u]), base + _u(XHI[u])
+                right = X[hi + _1]
+                p = hi
+                while p >= lo:  # (unsigned: no range down to lo - 1)
+                    acc = B[p] - E[p - _1] * X[p - _1] - N[p] * X[p + uw] - N[p - uw] * X[p - uw]
                     if nine:
-                        acc -= (NE[p] * X[p + w + 1] + NE[p - w - 1] * X[p - w - 1]
-                                + NW[p] * X[p + w - 1] + NW[p - w + 1] * X[p - w + 1])
+                        acc -= (NE[p] * X[p + uw + _1] + NE[p - uw - _1] * X[p - uw - _1]
+                                + NW[p] * X[p + uw - _1] + NW[p - uw + _1] * X[p - uw + _1])
                     right = acc * DINV[p] - (E[p] * DINV[p]) * right  # (as in the forward sweep)
                     X[p] = right
                     dot += B[p] * right
+                    p -= _1
     return dot
 
 
@@ -642,7 +658,9 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, 
 
     Two sweeps per iteration besides the V-cycle: ``p = s + beta p`` fused with ``q = A p``
     (one row behind) and ``p . q``; then ``x += alpha p``, ``r -= alpha q`` and ``max|r|``.
-    ``r . s`` comes from the V-cycle's last sweep. Every sweep runs on the rows' runs only.
+    ``r . s`` comes from the V-cycle's last sweep. Every sweep runs on the rows' runs only;
+    on a run, the element-wise part and the reductions (summed in the same order) are separate
+    loops, so that the first is vectorised.
 
     ``work``: 7 arrays of at least ``OFF[L]`` zeros, or the ones of the last solve on the same
     frame (kept to save their allocation): a position that is not a row is only ever read
@@ -652,10 +670,11 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, 
     """
     w = W[0]
     h = H[0]
+    uw = _u(w)
     X, B, R, T, xg, pg, qg = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
     for y in range(1, h - 1):
         for u in range(RPTR[y], RPTR[y + 1]):
-            for p in range(y * w + XLO[u], y * w + XHI[u] + 1):
+            for p in range(_u(y * w + XLO[u]), _u(y * w + XHI[u]) + _1):
                 B[p] = 0.0
     for i in range(pos.size):
         xg[pos[i]] = x[i]
@@ -664,10 +683,12 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, 
     finite = True
     for y in range(1, h - 1):  # the residual, in B (level 0 of B is the V-cycle's input, never written by it)
         for u in range(RPTR[y], RPTR[y + 1]):
-            for p in range(y * w + XLO[u], y * w + XHI[u] + 1):
-                r = B[p] - (D[p] * xg[p] + _upper_at(E, N, NE, NW, xg, p, w, False)
-                            + _lower_at(E, N, NE, NW, xg, p, w, False))
-                B[p] = r
+            lo, hi = _u(y * w + XLO[u]), _u(y * w + XHI[u])
+            for p in range(lo, hi + _1):
+                B[p] = B[p] - (D[p] * xg[p] + _upper_at(E, N, NE, NW, xg, p, uw, False)
+                               + _lower_at(E, N, NE, NW, xg, p, uw, False))
+            for p in range(lo, hi + _1):
+                r = B[p]
                 rmax = max(rmax, abs(r))
                 finite &= r == r
     its = -1
@@ -683,25 +704,28 @@ def pcg(L, OFF, H, W, OFFY, OFFX, BY, BX, RPTR, XLO, XHI, omega, D, DINV, E, N, 
                 for y in range(1, h):  # p on row y, q = A p on row y - 1
                     if y <= h - 2:
                         for u in range(RPTR[y], RPTR[y + 1]):
-                            for p in range(y * w + XLO[u], y * w + XHI[u] + 1):
+                            for p in range(_u(y * w + XLO[u]), _u(y * w + XHI[u]) + _1):
                                 pg[p] = X[p] + beta * pg[p]
                     c = y - 1
                     if c >= 1:
                         for u in range(RPTR[c], RPTR[c + 1]):
-                            for p in range(c * w + XLO[u], c * w + XHI[u] + 1):
-                                q = (D[p] * pg[p] + _upper_at(E, N, NE, NW, pg, p, w, False)
-                                     + _lower_at(E, N, NE, NW, pg, p, w, False))
-                                qg[p] = q
-                                pq += pg[p] * q
+                            lo, hi = _u(c * w + XLO[u]), _u(c * w + XHI[u])
+                            for p in range(lo, hi + _1):
+                                qg[p] = (D[p] * pg[p] + _upper_at(E, N, NE, NW, pg, p, uw, False)
+                                         + _lower_at(E, N, NE, NW, pg, p, uw, False))
+                            for p in range(lo, hi + _1):
+                                pq += pg[p] * qg[p]
                 alpha = rs / pq
                 rmax = 0.0
                 finite = alpha == alpha
                 for y in range(1, h - 1):
                     for u in range(RPTR[y], RPTR[y + 1]):
-                        for p in range(y * w + XLO[u], y * w + XHI[u] + 1):
+                        lo, hi = _u(y * w + XLO[u]), _u(y * w + XHI[u])
+                        for p in range(lo, hi + _1):
                             xg[p] += alpha * pg[p]
-                            r = B[p] - alpha * qg[p]
-                            B[p] = r
+                            B[p] = B[p] - alpha * qg[p]
+                        for p in range(lo, hi + _1):
+                            r = B[p]
                             rmax = max(rmax, abs(r))
                             finite &= r == r
                 if not finite or rmax == np.inf:
