@@ -13,6 +13,11 @@ from __future__ import annotations
 import numpy as np
 from .._jit import njit
 
+#: unsigned positions where a loop should be vectorised (a possibly negative index gets a
+#: wrap-around fix in numba, which keeps the loop scalar)
+_1 = np.uint64(1)
+_u = np.uint64
+
 
 @njit(cache=True)
 def principal_csr(DG, EG, NG, WG, gpos, gjj, gii, rows):
@@ -37,18 +42,20 @@ def principal_csr(DG, EG, NG, WG, gpos, gjj, gii, rows):
     H = top - oy + 3
     W = right - ox + 3
     index = np.full(H * W, -1, np.int32)
-    loc = np.empty(n, np.int64)
+    loc = np.empty(n, np.uint64)
     for r in range(n):
-        loc[r] = (gjj[rows[r]] - oy + 1) * W + gii[rows[r]] - ox + 1
+        rr = _u(rows[r])
+        loc[r] = _u((gjj[rr] - oy + 1) * W + gii[rr] - ox + 1)
         index[loc[r]] = r
     indptr = np.zeros(n + 1, np.int32)
     boundary = np.zeros(n, np.bool_)
     indices = np.empty(5 * n, np.int32)
     data = np.empty(5 * n)
+    uW, uWG = _u(W), _u(WG)
     q = 0
     for r in range(n):
-        p, g = loc[r], gpos[rows[r]]
-        for nb, c in ((p - W, NG[g - WG]), (p - 1, EG[g - 1]), (p, DG[g]), (p + 1, EG[g]), (p + W, NG[g])):
+        p, g = loc[r], _u(gpos[_u(rows[r])])
+        for nb, c in ((p - uW, NG[g - uWG]), (p - _1, EG[g - _1]), (p, DG[g]), (p + _1, EG[g]), (p + uW, NG[g])):
             if nb == p or c != 0.0:
                 j = index[nb]
                 if j >= 0:
@@ -76,23 +83,24 @@ def dilated_rows(seed, rows, j0, j1, i0, i1, width, n_floor):
     sorted; the capped exit rows (all above them) after them, sorted among themselves.
     """
     H, W = j1 - j0, i1 - i0
-    a = np.zeros((H, W), np.bool_)
+    P = W + 2  # the box with a ring of zeros, flat, unsigned positions: the dilation is vectorised
+    uP = _u(P)
+    a = np.zeros((H + 2) * P, np.uint8)
+    b = np.zeros((H + 2) * P, np.uint8)
     for y in range(H):
         for x in range(W):
-            a[y, x] = seed[j0 + y, i0 + x]
-    b = np.empty((H, W), np.bool_)
+            a[(y + 1) * P + x + 1] = seed[j0 + y, i0 + x]
     for _ in range(width):
-        for y in range(H):
-            for x in range(W):
-                b[y, x] = (a[y, x] or (x > 0 and a[y, x - 1]) or (x + 1 < W and a[y, x + 1])
-                           or (y > 0 and a[y - 1, x]) or (y + 1 < H and a[y + 1, x]))
+        for y in range(1, H + 1):
+            for p in range(_u(y * P + 1), _u(y * P + W + 1)):
+                b[p] = a[p] | a[p - _1] | a[p + _1] | a[p - uP] | a[p + uP]
         a, b = b, a
     n = 0
     n_capped = 0
     for y in range(H):
         for x in range(W):
             r = rows[j0 + y, i0 + x]
-            if a[y, x] and r >= 0:
+            if a[(y + 1) * P + x + 1] and r >= 0:
                 n += 1
                 n_capped += r >= n_floor
     out = np.empty(n, np.int64)
@@ -101,7 +109,7 @@ def dilated_rows(seed, rows, j0, j1, i0, i1, width, n_floor):
     for y in range(H):
         for x in range(W):
             r = rows[j0 + y, i0 + x]
-            if a[y, x] and r >= 0:
+            if a[(y + 1) * P + x + 1] and r >= 0:
                 if r < n_floor:
                     out[k] = r
                     k += 1
@@ -140,12 +148,12 @@ def predict_sweeps(indptr, indices, data, c, z, red, tol, width, sweeps):
     # the shortest path between them crosses the interface that close to it
     n = c.size
     mark = np.zeros(n, np.bool_)
-    band = np.empty(n, np.int64)
+    band = np.empty(n, np.uint64)
     nb = 0
-    for i in range(n if width >= 1 else 0):
+    for i in range(_u(n) if width >= 1 else _u(0)):
         inside = z[i] > 0.0
-        for q in range(indptr[i], indptr[i + 1]):
-            if (z[indices[q]] > 0.0) != inside:
+        for q in range(_u(indptr[i]), _u(indptr[i + _1])):
+            if (z[_u(indices[q])] > 0.0) != inside:
                 mark[i] = True
                 band[nb] = i
                 nb += 1
@@ -155,14 +163,14 @@ def predict_sweeps(indptr, indices, data, c, z, red, tol, width, sweeps):
         stop = nb
         for k in range(start, stop):
             i = band[k]
-            for q in range(indptr[i], indptr[i + 1]):
-                j = indices[q]
+            for q in range(_u(indptr[i]), _u(indptr[i + _1])):
+                j = _u(indices[q])
                 if not mark[j]:
                     mark[j] = True
                     band[nb] = j
                     nb += 1
         start = stop
-    for i in range(n):  # the over-full rows outside the set
+    for i in range(_u(n)):  # the over-full rows outside the set
         if not mark[i] and c[i] < -tol and z[i] <= 0.0:
             band[nb] = i
             nb += 1
@@ -170,8 +178,8 @@ def predict_sweeps(indptr, indices, data, c, z, red, tol, width, sweeps):
     diag = np.zeros(n)
     for k in range(nb):
         i = band[k]
-        for q in range(indptr[i], indptr[i + 1]):
-            if indices[q] == i:
+        for q in range(_u(indptr[i]), _u(indptr[i + _1])):
+            if _u(indices[q]) == i:
                 diag[i] += data[q]
     for _ in range(sweeps):
         for colour in (True, False):
@@ -179,7 +187,7 @@ def predict_sweeps(indptr, indices, data, c, z, red, tol, width, sweeps):
                 i = band[k]
                 if red[i] == colour and diag[i] > 0.0:
                     w = c[i]
-                    for q in range(indptr[i], indptr[i + 1]):
-                        w += data[q] * z[indices[q]]
+                    for q in range(_u(indptr[i]), _u(indptr[i + _1])):
+                        w += data[q] * z[_u(indices[q])]
                     z[i] = max(0.0, z[i] - w / diag[i])
     return z
