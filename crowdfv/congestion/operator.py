@@ -15,7 +15,8 @@ rows and the grid; :class:`WorkingSet` is ``L`` on a subset of the rows (Dirichl
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -210,7 +211,7 @@ class CongestionOperator:
             M = self.L if rows.size == self.n else self.L[rows][:, rows].tocsr()
             boundary = (np.diff(M.indptr) - 1) < self.degree[rows]
         closed = ()
-        if self.closed:  # local indices of the closed components entirely inside
+        if any(comp.size <= rows.size for comp in self.closed):  # local indices of the closed components inside
             local = np.full(self.n, -1, dtype=np.int64)
             local[rows] = np.arange(rows.size)
             closed = tuple(local[comp] for comp in self.closed if np.all(local[comp] >= 0))
@@ -263,7 +264,11 @@ class WorkingSet:
     @property
     def grid(self) -> GridStencil | None:
         """``M`` as a stencil on the grid (``None`` without the floor's operator)."""
-        return None if self.operator is None else self.operator.stencil.rows(self.rows)
+        if self.operator is None:
+            return None
+        st = self.operator.stencil
+        jj, ii = self.coords  # (the same gathers)
+        return replace(st, pos=st.pos[self.rows], jj=jj, ii=ii)
 
     @cached_property
     def adjacency(self):
