@@ -38,6 +38,12 @@ from __future__ import annotations
 import numpy as np
 from .._jit import njit
 
+#: positions in the V-cycle and CG loops are unsigned (``_u``, ``_1``): an array index that may be
+#: negative gets a wrap-around fix in numba, which kept every loop scalar (the residual sweep on
+#: hall10k's packed zone: 4.8 ns per position signed, 0.84 unsigned, vectorised)
+_1 = np.uint64(1)
+_u = np.uint64
+
 
 @njit(cache=True)
 def fine_level(indptr, indices, data, jj, ii):
@@ -284,11 +290,11 @@ def masked_level(mask, DG, EG, NG, WG, goy, gox, H, W, oy, ox, D, DINV, E, N):
 def mask_changes(old, new):
     """The positions where the masks ``old`` and ``new`` differ, in frame order."""
     n = 0
-    for p in range(old.size):
+    for p in range(_u(old.size)):  # (vectorised)
         n += old[p] != new[p]
     out = np.empty(n, np.int64)
     k = 0
-    for p in range(old.size):
+    for p in range(_u(old.size)):
         if old[p] != new[p]:
             out[k] = p
             k += 1
@@ -446,24 +452,18 @@ def frame_rows(DG, gpos, gjj, gii, rows, H, W, oy, ox, check):
     pos = np.empty(rows.size, np.int64)
     diagonal = True
     inside = True
-    for k in range(rows.size):
-        r = rows[k]
+    for k in range(_u(rows.size)):
+        r = _u(rows[k])
         if check:
-            diagonal &= DG[gpos[r]] > 0.0
+            diagonal &= DG[_u(gpos[r])] > 0.0
         y, x = gjj[r] - oy + 1, gii[r] - ox + 1
         if 1 <= y <= H - 2 and 1 <= x <= W - 2:
-            pos[k] = y * W + x
-            mask[pos[k]] = True
+            q = y * W + x
+            pos[k] = q
+            mask[_u(q)] = True
         else:
             inside = False
     return diagonal, inside, mask, pos
-
-
-#: positions in the V-cycle and CG loops are unsigned (``_u``, ``_1``): an array index that may be
-#: negative gets a wrap-around fix in numba, which kept every loop scalar (the residual sweep on
-#: hall10k's packed zone: 4.8 ns per position signed, 0.84 unsigned, vectorised)
-_1 = np.uint64(1)
-_u = np.uint64
 
 
 @njit(cache=True, inline="always")
