@@ -86,6 +86,26 @@ def test_the_working_set_grows_to_the_projection_on_the_floor(monkeypatch, rng):
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
 
 
+def test_after_a_growth_the_working_set_starts_wide_and_narrows_a_cell_a_step(monkeypatch):
+    grid = _room(24, 30)
+    rho = np.where(grid.floor, 0.95, 0.0)
+    rho[8:16, 10:18] = 1.3
+    monkeypatch.setattr(projection, "WORKING_WIDTH", 1)
+    pr = cg.Projector(grid, rho_max=1.0)
+    first, _ = _project(pr, rho)
+    assert first.growths > 0 and first.width == projection.GROWTH ** first.growths
+    pr.accept(first, 0.1)
+    again, _ = _project(pr, rho)  # the same spread: the set is wide enough from the start
+    assert again.growths == 0 and again.width == first.width
+    widths = []
+    for _ in range(first.width + 1):
+        pr.accept(again, 0.1)
+        widths.append(pr._width)
+    assert widths == list(range(first.width - 1, 1, -1)) + [None] * 3  # one cell a step, down to WORKING_WIDTH
+    pr.reset()
+    assert pr._width is None
+
+
 def test_a_breakdown_is_the_fallback_solvers_job(rng):
     def broken(problem, *, z0=None, inner=None):
         raise np.linalg.LinAlgError("singular")
@@ -120,7 +140,7 @@ def test_state_and_restore_continue_bit_for_bit(rng, steps):
         proj, rho = _project(a, rho * 1.05)
         a.accept(proj, 0.1)
     saved = a.state()
-    assert set(saved) == {"z", "_z_older", "_z_dt", "_z_older_dt", "lcp_cache"}
+    assert set(saved) == {"z", "_z_older", "_z_dt", "_z_older_dt", "_width", "lcp_cache"}
     b = cg.Projector(grid, rho_max=1.0)
     b.restore(saved)
     saved["z"].values[:] = -1.0  # the state is a copy

@@ -59,6 +59,10 @@ OVERFULL_TOL = 1e-12
 WORKING_WIDTH = 3
 #: the factor by which the working set's width grows when its packed zone reaches its edge
 GROWTH = 4
+#: after a step whose working set grew, the next ones start at the width that sufficed, one cell less
+#: a step until :data:`WORKING_WIDTH` (hall10k's first 10 s, while the jams form: 29 growths in 85
+#: projections at a fixed width of 3 cells)
+WIDTH_DECAY = 1
 
 
 class Bounds(NamedTuple):
@@ -77,7 +81,8 @@ class Projection(NamedTuple):
     ``z``: the LCP solution on the working set's rows; ``delta``: the density change
     of those rows; ``lcp``: the solver's result; ``fallback``: the fallback solver was
     used; ``growths``: how often the working set grew; ``failure``: why the projection
-    failed (then ``z`` and ``delta`` are ``None``), else ``None``.
+    failed (then ``z`` and ``delta`` are ``None``), else ``None``; ``width``: the working
+    set's width (cells) in the end.
     """
 
     z: RowValues | None
@@ -86,6 +91,7 @@ class Projection(NamedTuple):
     delta: np.ndarray | None
     growths: int
     failure: str | None
+    width: int = 0
 
 
 class Projector:
@@ -105,7 +111,7 @@ class Projector:
     """
 
     #: the attributes that evolve from step to step (:meth:`state`; the keys are those of a checkpoint)
-    _STATE = ("z", "_z_older", "_z_dt", "_z_older_dt")
+    _STATE = ("z", "_z_older", "_z_dt", "_z_older_dt", "_width")
 
     def __init__(self, grid, *, rho_max, lcp_solver=active_set, fallback_solver=default_fallback, inner=auto_inner):
         self.grid = grid
@@ -119,6 +125,7 @@ class Projector:
         self._z_older = None  # the one before, for a linear extrapolation in time
         self._z_dt = None  # the step of the last LCP solution: p = z h^2 / (dt rho_max)
         self._z_older_dt = None  # the step of the one before
+        self._width = None  # the working set's starting width after a growth (None: WORKING_WIDTH)
 
     @property
     def operator(self) -> CongestionOperator:
@@ -162,7 +169,7 @@ class Projector:
             seed.ravel()[op.cells[op.capped][capped_over]] = True
         if self.z is not None:
             seed.ravel()[op.cells[self.z.rows[self.z.values > 0]]] = True
-        width = max(WORKING_WIDTH, 1)
+        width = max(WORKING_WIDTH, 1, self._width or 0)
         guess = None
         fallback = False
         growths = 0
@@ -180,10 +187,10 @@ class Projector:
                 lcp = self.fallback_solver(problem, z0=None)
                 if not lcp.converged:
                     return Projection(None, lcp, fallback, None, growths,
-                                      f"the fallback LCP solver did not converge (residual {lcp.residual:.3g})")
+                                      f"the fallback LCP solver did not converge (residual {lcp.residual:.3g})", width)
             z = RowValues(ws.rows, lcp.z)
             if ws.n == op.n or not np.any(lcp.z[ws.boundary] > 0):
-                return Projection(z, lcp, fallback, ws.apply(lcp.z), growths, None)
+                return Projection(z, lcp, fallback, ws.apply(lcp.z), growths, None, width)
             width *= GROWTH  # the packed zone reaches the set's edge: grow the set, start from this solution
             growths += 1
             guess = z.at
@@ -215,11 +222,16 @@ class Projector:
         self._z_older, self._z_older_dt = self.z, self._z_dt
         self.z = projection.z
         self._z_dt = dt
+        if projection.growths:  # the packed zone spreads fast: start the next sets this wide
+            self._width = projection.width
+        elif self._width is not None:
+            self._width = self._width - WIDTH_DECAY if self._width - WIDTH_DECAY > WORKING_WIDTH else None
 
     def reset(self):
         """A step without a projection: nothing is packed, the next projection starts cold."""
         if self.z is not None:
             self.z = self._z_older = self._z_dt = self._z_older_dt = None
+        self._width = None
 
     def pressure(self):
         """Pressure of the last projection (m^2/s) on the grid (0 when nothing is packed)."""
