@@ -92,10 +92,16 @@ def test_after_a_growth_the_working_set_starts_wide_and_narrows_a_cell_a_step(mo
     rho[8:16, 10:18] = 1.3
     monkeypatch.setattr(projection, "WORKING_WIDTH", 1)
     pr = cg.Projector(grid, rho_max=1.0)
-    first, _ = _project(pr, rho)
+    cold, _ = _project(pr, rho)
+    assert cold.growths > 0
+    pr.accept(cold, 0.1)  # a cold start grows because its set lacks the packed zone: not kept
+    assert pr._width is None
+    spread = rho.copy()
+    spread[6:18, 8:20] = np.maximum(spread[6:18, 8:20], 1.3)  # the over-full block now reaches further
+    first, _ = _project(pr, spread)
     assert first.growths > 0 and first.width == projection.GROWTH ** first.growths
     pr.accept(first, 0.1)
-    again, _ = _project(pr, rho)  # the same spread: the set is wide enough from the start
+    again, _ = _project(pr, spread)  # the same spread: the set is wide enough from the start
     assert again.growths == 0 and again.width == first.width
     widths = []
     for _ in range(first.width + 1):

@@ -59,9 +59,10 @@ OVERFULL_TOL = 1e-12
 WORKING_WIDTH = 3
 #: the factor by which the working set's width grows when its packed zone reaches its edge
 GROWTH = 4
-#: after a step whose working set grew, the next ones start at the width that sufficed, one cell less
-#: a step until :data:`WORKING_WIDTH` (hall10k's first 10 s, while the jams form: 29 growths in 85
-#: projections at a fixed width of 3 cells)
+#: after a warm-started step whose working set grew, the next ones start at the width that sufficed,
+#: one cell less a step until :data:`WORKING_WIDTH` (hall10k's first 10 s, while the jams form: 29
+#: growths in 85 projections at a fixed width of 3 cells). A cold start's growths are not kept: its
+#: set lacked the packed zone, which the next step's set holds.
 WIDTH_DECAY = 1
 
 
@@ -219,10 +220,11 @@ class Projector:
 
     def accept(self, projection: Projection, dt):
         """The step of size ``dt`` was taken with ``projection``: it is the next warm start."""
+        warm = self.z is not None  # (then the step's set held the last packed zone, and still it grew)
         self._z_older, self._z_older_dt = self.z, self._z_dt
         self.z = projection.z
         self._z_dt = dt
-        if projection.growths:  # the packed zone spreads fast: start the next sets this wide
+        if projection.growths and warm:  # the packed zone spreads fast: start the next sets this wide
             self._width = projection.width
         elif self._width is not None:
             self._width = self._width - WIDTH_DECAY if self._width - WIDTH_DECAY > WORKING_WIDTH else None
