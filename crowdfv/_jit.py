@@ -25,11 +25,19 @@ import tempfile
 from pathlib import Path
 
 import numba
+import numpy as np
 from numba.core import event
 
 from . import __version__
 
-__all__ = ["cache_dir", "njit", "announce_compilation", "CACHE_ENV"]
+__all__ = ["cache_dir", "njit", "announce_compilation", "CACHE_ENV", "unsigned", "U1"]
+
+#: positions for the compiled loops that should be vectorised: numba gives an array index that may be
+#: negative a wrap-around fix, which keeps LLVM from vectorising the loop (the multigrid's residual
+#: sweep on hall10k's packed zone: 4.8 ns a position with signed indices, 0.84 with unsigned ones)
+unsigned = np.uint64
+#: one, unsigned (``p + 1`` with an unsigned ``p`` is signed again in numba; ``p + U1`` is not)
+U1 = np.uint64(1)
 
 _log = logging.getLogger(__name__)
 

@@ -11,12 +11,9 @@ so small problems never compile them.
 from __future__ import annotations
 
 import numpy as np
+from .._jit import U1 as _1
 from .._jit import njit
-
-#: unsigned positions where a loop should be vectorised (a possibly negative index gets a
-#: wrap-around fix in numba, which keeps the loop scalar)
-_1 = np.uint64(1)
-_u = np.uint64
+from .._jit import unsigned as _u  # (positions of the loops that should be vectorised)
 
 
 @njit(cache=True)

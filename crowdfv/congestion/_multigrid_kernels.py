@@ -36,13 +36,9 @@ kernels on arrays; the class that builds and owns a hierarchy is
 from __future__ import annotations
 
 import numpy as np
+from .._jit import U1 as _1
 from .._jit import njit
-
-#: positions in the V-cycle and CG loops are unsigned (``_u``, ``_1``): an array index that may be
-#: negative gets a wrap-around fix in numba, which kept every loop scalar (the residual sweep on
-#: hall10k's packed zone: 4.8 ns per position signed, 0.84 unsigned, vectorised)
-_1 = np.uint64(1)
-_u = np.uint64
+from .._jit import unsigned as _u  # (positions of the loops that should be vectorised)
 
 
 @njit(cache=True)

@@ -15,8 +15,7 @@ rows and the grid; :class:`WorkingSet` is ``L`` on a subset of the rows (Dirichl
 
 from __future__ import annotations
 
-
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -254,21 +253,16 @@ class WorkingSet:
     @cached_property
     def coords(self):
         """Grid position ``(j, i)`` of each row."""
-        jj, ii = self.operator.coords
-        return jj[self.rows], ii[self.rows]
+        return self.grid.jj, self.grid.ii
 
     @property
     def n(self):
         return self.rows.size
 
-    @property
+    @cached_property
     def grid(self) -> GridStencil | None:
         """``M`` as a stencil on the grid (``None`` without the floor's operator)."""
-        if self.operator is None:
-            return None
-        st = self.operator.stencil
-        jj, ii = self.coords  # (the same gathers)
-        return replace(st, pos=st.pos[self.rows], jj=jj, ii=ii)
+        return None if self.operator is None else self.operator.stencil.rows(self.rows)
 
     @cached_property
     def adjacency(self):
